@@ -1,0 +1,5 @@
+import sys
+
+from irlbench.cli import main
+
+sys.exit(main())

@@ -1,0 +1,177 @@
+"""The ``irlbench`` command: argument parsing and calls into the stages, no logic of its own."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+DEFAULT_OUT = Path(os.environ.get("IRLBENCH_OUT", "results"))
+
+
+def _overrides(pairs: list[str]) -> dict:
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise SystemExit(f"--set expects key=value, got {pair!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+def cmd_list(args) -> int:
+    if args.what == "tasks":
+        from tasks import get_task, registry
+
+        for name in registry.names():
+            t = get_task(name)
+            print(f"{name:28s} embodiments={','.join(t.embodiments)} variants={','.join(t.variants)} "
+                  f"demonstrators={','.join(t.demonstrators)} demos={t.full_demo_count}")
+    elif args.what == "methods":
+        from methods.registry import get_learner, names
+
+        for name in names():
+            learner = get_learner(name)
+            print(f"{name:12s} consumes={','.join(sorted(learner.consumes)) or '-'}")
+    else:
+        from protocols.protocol import available, load_protocol
+
+        for name in available():
+            p = load_protocol(name)
+            print(f"{name:20s} profiles={','.join(p.profiles)}  {p.description}")
+    return 0
+
+
+def cmd_demos(args) -> int:
+    from tasks.demos import DemoRequest, load_or_collect
+
+    req = DemoRequest(spec=args.task, n=args.n, seed=args.seed, demonstrator=args.demonstrator or "",
+                      views=tuple(args.views or ()), image_size=args.image_size)
+    demos = load_or_collect(req, args.out / "cache" / "demos",
+                            progress=lambda i, n: print(f"\r  {i}/{n} demos", end="", file=sys.stderr))
+    print(file=sys.stderr)
+    lengths = [len(t) for t in demos]
+    print(f"key {demos.key}  recipe {req.recipe()}  n={len(demos)}  success rate {demos.success_rate:.3f} "
+          f"({len(demos)}/{demos.attempts} attempts)  length min/mean/max {min(lengths)}/{sum(lengths) / len(lengths):.1f}"
+          f"/{max(lengths)}  at {args.out / 'cache' / 'demos' / req.recipe()}")
+    return 0
+
+
+def cmd_fit(args) -> int:
+    from methods.registry import get_learner
+    from reports.reward_curves import kendall_tau_on_demos
+    from tasks.demos import DemoRequest, load_or_collect
+
+    learner = get_learner(args.method)
+    config = learner.make_config(_overrides(args.set or []))
+    req = DemoRequest(spec=args.task, n=args.n, seed=args.seed, demonstrator=args.demonstrator or "",
+                      views=tuple(args.views or ()), image_size=args.image_size)
+    demos = load_or_collect(req, args.out / "cache" / "demos")
+    model = learner.fit(demos, config, seed=args.fit_seed,
+                        log=lambda step, v: print(f"  step {step}: " + ", ".join(f"{k}={x:.4f}" for k, x in v.items()),
+                                                  file=sys.stderr))
+    folder = model.save(args.out / "models" / f"{args.method}-{demos.key}-s{args.fit_seed}")
+    tau = kendall_tau_on_demos(model, args.task, req.demonstrator, views=req.views, image_size=req.image_size)
+    print(f"saved {folder}; Kendall tau on 16 held-out demos: mean {tau['tau_mean']:.3f}, min {tau['tau_min']:.3f}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from protocols.protocol import load_protocol
+    from protocols.runner import RayExecutor, SerialExecutor, run_protocol
+
+    proto = load_protocol(args.protocol)
+    executor = SerialExecutor() if args.serial else RayExecutor(address=args.address, num_cpus=args.workers)
+    print(f"{proto.name} at profile {args.profile}: {len(proto.expand(args.profile))} runs, "
+          f"{executor.parallelism} worker(s), results in {args.out}", file=sys.stderr)
+    summary = run_protocol(proto, args.profile, args.out, executor, progress=lambda p: print(p.line(), file=sys.stderr),
+                           allow_mixed=args.allow_mixed)
+    executor.close()
+    print(f"{summary.finished} runs finished, {summary.skipped} already done, {len(summary.failures)} failed "
+          f"({summary.seconds:.0f} s); results in {summary.folder}")
+    for what, err in summary.failures:
+        print(f"FAILED {what}:\n  {err}", file=sys.stderr)
+    return 1 if summary.failures else 0
+
+
+def cmd_report(args) -> int:
+    from protocols.protocol import load_protocol
+    from reports.report import make_report
+
+    path = make_report(load_protocol(args.protocol), args.profile, args.out, offline_check=not args.no_offline_check)
+    print(f"report written to {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="irlbench", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def out_arg(sp):
+        sp.add_argument("--out", type=Path, default=DEFAULT_OUT, help="results folder (default: ./results)")
+
+    sp = sub.add_parser("list", help="list tasks, methods or protocols")
+    sp.add_argument("what", choices=["tasks", "methods", "protocols"])
+    sp.set_defaults(fn=cmd_list)
+
+    def demo_args(sp):
+        sp.add_argument("task", help="task spec, e.g. xarm/reach")
+        sp.add_argument("--n", type=int, default=16)
+        sp.add_argument("--seed", type=int, default=0)
+        sp.add_argument("--demonstrator", default="")
+        sp.add_argument("--views", nargs="*", help="camera views to render (none: boxes and states only)")
+        sp.add_argument("--image-size", type=int, default=84)
+        out_arg(sp)
+
+    sp = sub.add_parser("demos", help="generate (or load) a demo set and print its key and success rate")
+    demo_args(sp)
+    sp.set_defaults(fn=cmd_demos)
+
+    sp = sub.add_parser("fit", help="fit a reward model on demos and check it on held-out demos")
+    sp.add_argument("method")
+    demo_args(sp)
+    sp.add_argument("--fit-seed", type=int, default=0)
+    sp.add_argument("--set", nargs="*", metavar="KEY=VALUE", help="method config overrides")
+    sp.set_defaults(fn=cmd_fit)
+
+    sp = sub.add_parser("run", help="run a protocol (resumes: finished runs are skipped)")
+    sp.add_argument("protocol", help="protocol name or path to a .toml file")
+    sp.add_argument("--profile", default="smoke", choices=["smoke", "small", "paper"])
+    sp.add_argument("--address", help="Ray cluster address (default: $RAY_ADDRESS, else a local Ray)")
+    sp.add_argument("--workers", type=int, help="local Ray CPUs (default: all cores)")
+    sp.add_argument("--serial", action="store_true", help="run in this process, without Ray")
+    sp.add_argument("--allow-mixed", action="store_true", help="add to results of another protocol version")
+    out_arg(sp)
+    sp.set_defaults(fn=cmd_run)
+
+    sp = sub.add_parser("report", help="tables and figures of a protocol's results")
+    sp.add_argument("protocol")
+    sp.add_argument("--profile", default="smoke", choices=["smoke", "small", "paper"])
+    sp.add_argument("--no-offline-check", action="store_true", help="skip the held-out Kendall tau check")
+    out_arg(sp)
+    sp.set_defaults(fn=cmd_report)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from tasks.errors import IrlbenchError
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except IrlbenchError as e:
+        print(f"irlbench: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("irlbench: interrupted; finished runs are kept, rerun the same command to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

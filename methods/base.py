@@ -1,0 +1,202 @@
+"""The method contract: a RewardLearner fits a RewardModel from a DemoSet.
+
+A model scores a *batch* of observations at once (``rewards(batch) -> (B,)``), can ``embed``
+them, and saves itself as ``model.json`` (method, config, meta) plus ``weights.pt`` (a flat dict
+of tensors, read back with ``torch.load(weights_only=True)``): no pickle anywhere.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from tasks.demos import DemoSet, Trajectory
+from tasks.errors import ConfigError, CorruptFileError, ShapeError
+
+INPUTS = ("frames", "boxes", "state")
+MODEL_FORMAT = 1
+
+LogFn = Callable[[int, Mapping[str, float]], None]
+"""``log(step, {"fit/loss": value, ...})``: how ``fit`` reports its training curve."""
+
+
+@dataclass
+class ObsBatch:
+    """A batch of B observations; only the fields a model consumes need to be set.
+
+    Attributes:
+        frames: (B, V, H, W, 3) uint8, V camera views.
+        boxes: (B, N, 4) float32 normalised object boxes in the task's object order.
+        states: (B, S) float32 task states.
+        env_rewards: (B,) float32 the env's reward for the step into each observation.
+    """
+
+    frames: np.ndarray | None = None
+    boxes: np.ndarray | None = None
+    states: np.ndarray | None = None
+    env_rewards: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        for v in (self.frames, self.boxes, self.states, self.env_rewards):
+            if v is not None:
+                return len(v)
+        return 0
+
+    @classmethod
+    def from_trajectory(cls, traj: Trajectory) -> ObsBatch:
+        """All T observations of an episode (observation 0 gets the first step's env reward)."""
+        r = traj.env_rewards
+        return cls(frames=traj.frames, boxes=traj.boxes, states=traj.states,
+                   env_rewards=np.concatenate([r[:1], r]).astype(np.float32))
+
+    def require(self, field: str, method: str) -> np.ndarray:
+        value = getattr(self, field)
+        if value is None or (field == "frames" and value.shape[1] == 0):
+            raise ShapeError(f"method {method!r} needs '{field}' in its observation batch, but none were given")
+        return value
+
+
+class RewardModel(ABC):
+    """A fitted reward. Subclasses set ``method`` and implement ``rewards`` (and usually ``embed``)."""
+
+    method: ClassVar[str]
+
+    def __init__(self, config: Any, meta: dict | None = None):
+        self.config = config
+        self.meta: dict = dict(meta or {})
+
+    @abstractmethod
+    def rewards(self, batch: ObsBatch) -> np.ndarray:
+        """Rewards of a batch of observations, shape (B,), float32."""
+
+    def embed(self, batch: ObsBatch) -> np.ndarray:
+        """Embeddings (B, E) for analysis; models without one return their reward as (B, 1)."""
+        return self.rewards(batch)[:, None]
+
+    def tensors(self) -> dict[str, torch.Tensor]:
+        """Everything learned, as a flat dict of tensors (what ``save`` writes)."""
+        return {}
+
+    def load_tensors(self, tensors: dict[str, torch.Tensor]) -> None:
+        """Inverse of :meth:`tensors`."""
+
+    # --- persistence ---------------------------------------------------------------------------
+
+    def save(self, folder: Path) -> Path:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        torch.save(self.tensors(), folder / "weights.pt.tmp")
+        os.replace(folder / "weights.pt.tmp", folder / "weights.pt")
+        doc = {"format": MODEL_FORMAT, "method": self.method,
+               "config": dataclasses.asdict(self.config) if dataclasses.is_dataclass(self.config) else {},
+               "meta": self.meta}
+        (folder / "model.json.tmp").write_text(json.dumps(doc, indent=1, default=_jsonable))
+        os.replace(folder / "model.json.tmp", folder / "model.json")
+        return folder
+
+    @classmethod
+    def load(cls, folder: Path) -> RewardModel:
+        """Load a saved model. On a subclass, refuses a checkpoint of another method."""
+        from methods.registry import get_learner
+
+        folder = Path(folder)
+        doc = read_model_json(folder)
+        if cls is not RewardModel and doc["method"] != cls.method:
+            raise CorruptFileError(
+                f"checkpoint {folder} holds a {doc['method']!r} model, not {cls.method!r}; "
+                f"load it with methods.load_model() or fit {cls.method!r} again")
+        learner = get_learner(doc["method"])
+        config = learner.make_config(doc.get("config", {}))
+        model = learner.model_cls(config, doc.get("meta", {}))
+        try:
+            tensors = torch.load(folder / "weights.pt", map_location="cpu", weights_only=True)
+            model.load_tensors(tensors)
+        except FileNotFoundError as e:
+            raise CorruptFileError(f"checkpoint {folder} has no weights.pt; fit the model again") from e
+        except Exception as e:  # truncated zip, unpickling refused, missing/mis-shaped keys
+            raise CorruptFileError(
+                f"checkpoint {folder / 'weights.pt'} cannot be loaded ({type(e).__name__}: {e}); "
+                "delete the folder and fit again") from e
+        return model
+
+
+def read_model_json(folder: Path) -> dict:
+    path = Path(folder) / "model.json"
+    try:
+        doc = json.loads(path.read_text())
+        doc["method"]
+    except FileNotFoundError as e:
+        raise CorruptFileError(f"no reward model at {folder} (model.json missing)") from e
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise CorruptFileError(f"{path} is corrupt ({e}); delete {folder} and fit again") from e
+    if doc.get("format") != MODEL_FORMAT:
+        raise CorruptFileError(f"{path} has format {doc.get('format')}, this irlbench reads {MODEL_FORMAT}")
+    return doc
+
+
+def _jsonable(x: object) -> object:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"cannot store {type(x).__name__} in model.json")
+
+
+class RewardLearner(ABC):
+    """Fits a RewardModel from demos. Subclasses set the class attributes and implement ``_fit``."""
+
+    name: ClassVar[str]
+    consumes: ClassVar[frozenset[str]]
+    """Which demo inputs the method reads: a subset of ``frames``, ``boxes``, ``state``."""
+    config_cls: ClassVar[type]
+    """A dataclass whose defaults are the paper's values."""
+    model_cls: ClassVar[type[RewardModel]]
+
+    @classmethod
+    def make_config(cls, overrides: Mapping[str, Any] | None = None, base: Any = None) -> Any:
+        """The config with ``overrides`` applied; an unknown field is an error naming the valid ones."""
+        base = base if base is not None else cls.config_cls()
+        overrides = dict(overrides or {})
+        fields = {f.name: f for f in dataclasses.fields(cls.config_cls)}
+        unknown = sorted(set(overrides) - set(fields))
+        if unknown:
+            raise ConfigError(f"{cls.name} config has no field {', '.join(map(repr, unknown))}; "
+                              f"fields: {', '.join(sorted(fields))}")
+        for k, v in overrides.items():  # JSON gives lists where the dataclass holds tuples
+            if isinstance(v, list) and isinstance(getattr(base, k), tuple):
+                overrides[k] = tuple(v)
+        return dataclasses.replace(base, **overrides)
+
+    def check_demos(self, demos: DemoSet) -> None:
+        for need in self.consumes:
+            traj = demos[0]
+            if need == "frames" and traj.num_views == 0:
+                raise ShapeError(f"method {self.name!r} consumes frames, but these demos were recorded without "
+                                 "camera views; request them with views=(...)")
+            if need == "boxes" and traj.boxes.shape[1] == 0:
+                raise ShapeError(f"method {self.name!r} consumes object boxes, but task {traj.spec} has no objects")
+
+    def fit(self, demos: DemoSet, config: Any = None, seed: int = 0, *, log: LogFn | None = None) -> RewardModel:
+        """Fit on ``demos``; the same demos, config and seed give the same model."""
+        config = config if config is not None else self.config_cls()
+        if not isinstance(config, self.config_cls):
+            raise ConfigError(f"{self.name} expects a {self.config_cls.__name__}, got {type(config).__name__}")
+        self.check_demos(demos)
+        torch.manual_seed(seed)
+        model = self._fit(demos, config, np.random.default_rng(seed), log or (lambda step, values: None))
+        model.meta.setdefault("demo_key", demos.key)
+        model.meta.setdefault("fit_seed", seed)
+        return model
+
+    @abstractmethod
+    def _fit(self, demos: DemoSet, config: Any, rng: np.random.Generator, log: LogFn) -> RewardModel:
+        """The method's own training, readable top to bottom."""

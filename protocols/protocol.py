@@ -1,0 +1,236 @@
+"""Protocols: declarative TOML files that expand, under a profile, into RunSpecs.
+
+A protocol names tasks, methods and where demos come from; a *profile* (``smoke``, ``small``,
+``paper``) scales seeds and budgets, never what a run means. Files live in ``protocols/files/``
+(or anywhere, given by path). Every field is checked on load; an error names the file and field.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from protocols.spec import DemoSelection, RLConfig, RunSpec, content_hash
+from tasks.errors import ConfigError, UnknownNameError
+
+PROTOCOL_DIR = Path(__file__).parent / "files"
+PROFILES = ("smoke", "small", "paper")
+DEMO_SOURCES = ("same",)
+"""Where a run's demos come from. ``same``: demos of the RL task spec itself."""
+REWARD_SEEDS = ("shared", "per_seed")
+
+
+def available() -> list[str]:
+    return sorted(p.stem for p in PROTOCOL_DIR.glob("*.toml"))
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    seeds: int
+    demos: int | str
+    rl: RLConfig
+    fit: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    name: str
+    version: int
+    description: str
+    tasks: tuple[str, ...]
+    methods: tuple[str, ...]
+    demonstrator: str
+    demo_source: str
+    demo_views: tuple[str, ...]
+    demo_image_size: int
+    demo_seed: int
+    reward_seeds: str
+    profiles: dict[str, Profile]
+    path: str
+    deviations: tuple[str, ...] = ()
+
+    def profile(self, name: str) -> Profile:
+        if name not in self.profiles:
+            raise UnknownNameError(f"profile of protocol {self.name!r}", name, self.profiles)
+        return self.profiles[name]
+
+    def fingerprint(self) -> str:
+        """Hash of the protocol's meaning (not its budgets): results of two versions must not mix."""
+        return content_hash({"name": self.name, "version": self.version, "tasks": self.tasks,
+                             "methods": self.methods, "demonstrator": self.demonstrator,
+                             "source": self.demo_source, "views": self.demo_views, "seed": self.demo_seed,
+                             "reward_seeds": self.reward_seeds})
+
+    def expand(self, profile: str) -> list[RunSpec]:
+        """The grid of runs for ``profile``, in a fixed order."""
+        from methods.registry import get_learner
+        from tasks import get_task
+
+        prof = self.profile(profile)
+        runs = []
+        for task_name in self.tasks:
+            task = get_task(task_name)
+            spec = task.resolve(task_name)
+            for method in self.methods:
+                learner = get_learner(method)
+                overrides = prof.fit.get(method, {})
+                try:
+                    learner.make_config(overrides)
+                except ConfigError as e:
+                    raise ConfigError(f"{self.path}: profiles.{profile}.fit.{method}: {e}") from e
+                missing = set(learner.consumes) - set(task.inputs)
+                if missing:
+                    raise ConfigError(f"{self.path}: method {method!r} consumes {sorted(missing)}, "
+                                      f"which task {task_name} does not provide")
+                if "frames" in learner.consumes and not self.demo_views:
+                    raise ConfigError(f"{self.path}: method {method!r} learns from frames; set demos.views")
+                demos = None
+                if learner.consumes:
+                    n = task.full_demo_count if prof.demos == "full" else int(prof.demos)
+                    demos = DemoSelection(specs=(str(spec),), demonstrator=task.check_demonstrator(self.demonstrator),
+                                          n=n, seed=self.demo_seed, views=self.demo_views,
+                                          image_size=self.demo_image_size)
+                for seed in range(prof.seeds):
+                    runs.append(RunSpec(
+                        protocol=self.name, task=str(spec), method=method, seed=seed, rl=prof.rl, demos=demos,
+                        method_config=tuple(sorted(overrides.items())),
+                        fit_seed=0 if self.reward_seeds == "shared" else seed, profile=profile))
+        return runs
+
+
+# --- loading and validation -------------------------------------------------------------------
+
+
+class _Reader:
+    """Reads typed fields from a TOML table; errors name the file and the dotted field."""
+
+    def __init__(self, path: str, table: dict, prefix: str = ""):
+        self.path, self.table, self.prefix = path, table, prefix
+        self.seen: set[str] = set()
+
+    def _where(self, key: str) -> str:
+        return f"{self.path}: field '{self.prefix}{key}'"
+
+    def get(self, key: str, kind: type | tuple[type, ...], default: Any = ..., *, positive: bool = False) -> Any:
+        self.seen.add(key)
+        if key not in self.table:
+            if default is ...:
+                raise ConfigError(f"{self._where(key)} is required")
+            return default
+        value = self.table[key]
+        if isinstance(value, bool) and kind in (int, float):
+            value = None  # TOML true is not a number
+        ok = isinstance(value, kind) or (kind is float and isinstance(value, int))
+        if not ok:
+            names = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+            raise ConfigError(f"{self._where(key)} must be {names}, got {self.table[key]!r}")
+        if positive and isinstance(value, int | float) and value <= 0:
+            raise ConfigError(f"{self._where(key)} must be positive, got {value!r}")
+        return value
+
+    def strings(self, key: str, default: Any = ...) -> tuple[str, ...]:
+        value = self.get(key, list, default)
+        if not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{self._where(key)} must be a list of strings, got {value!r}")
+        return tuple(value)
+
+    def choice(self, key: str, choices: tuple[str, ...], default: Any = ...) -> str:
+        value = self.get(key, str, default)
+        if value not in choices:
+            raise ConfigError(f"{self._where(key)} is {value!r}; expected one of {', '.join(choices)}")
+        return value
+
+    def sub(self, key: str, required: bool = False) -> _Reader:
+        table = self.get(key, dict, ... if required else {})
+        return _Reader(self.path, table, f"{self.prefix}{key}.")
+
+    def done(self) -> None:
+        extra = sorted(set(self.table) - self.seen)
+        if extra:
+            raise ConfigError(f"{self.path}: unknown field '{self.prefix}{extra[0]}'; "
+                              f"known here: {', '.join(sorted(self.seen))}")
+
+
+def _read_profile(name: str, r: _Reader) -> Profile:
+    seeds = r.get("seeds", int, positive=True)
+    demos = r.get("demos", (int, str), "full")
+    if isinstance(demos, str) and demos != "full":
+        raise ConfigError(f"{r._where('demos')} must be a positive integer or 'full', got {demos!r}")
+    if isinstance(demos, int) and demos <= 0:
+        raise ConfigError(f"{r._where('demos')} must be positive, got {demos}")
+    rl_r = r.sub("rl", required=True)
+    kw: dict[str, Any] = {}
+    for f in fields(RLConfig):
+        default = ... if f.default is f.default_factory else f.default  # type: ignore[comparison-overlap]
+        kind = {"int": int, "float": float, "tuple[int, ...]": list}[str(f.type)]
+        value = rl_r.get(f.name, kind, default, positive=kind in (int, float) and f.name != "eval_seed_offset")
+        kw[f.name] = tuple(value) if isinstance(value, list) else value
+    rl_r.done()
+    if kw["eval_every"] > kw["total_steps"]:
+        raise ConfigError(f"{r.path}: profiles.{name}.rl.eval_every ({kw['eval_every']}) exceeds "
+                          f"total_steps ({kw['total_steps']})")
+    fit = r.get("fit", dict, {})
+    for method, table in fit.items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"{r._where('fit.' + method)} must be a table of config overrides")
+    r.done()
+    return Profile(name=name, seeds=seeds, demos=demos, rl=RLConfig(**kw), fit=fit)
+
+
+def load_protocol(name_or_path: str | Path) -> Protocol:
+    """Load and validate a protocol by name (``quickstart``) or by path to a ``.toml`` file."""
+    from methods.registry import names as method_names
+    from tasks import registry as task_registry
+
+    p = Path(name_or_path)
+    if p.suffix != ".toml":
+        if str(name_or_path) not in available():
+            raise UnknownNameError("protocol", str(name_or_path), available())
+        p = PROTOCOL_DIR / f"{name_or_path}.toml"
+    try:
+        doc = tomllib.loads(p.read_text())
+    except FileNotFoundError as e:
+        raise ConfigError(f"protocol file {p} does not exist") from e
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{p}: not valid TOML ({e})") from e
+    path = str(p)
+    r = _Reader(path, doc)
+    name = r.get("name", str)
+    version = r.get("version", int, positive=True)
+    description = r.get("description", str, "")
+    deviations = r.strings("deviations", [])
+    tasks = r.strings("tasks")
+    methods = r.strings("methods")
+    for t in tasks:
+        from tasks.base import TaskSpec
+
+        if TaskSpec.parse(t).task not in task_registry:
+            raise ConfigError(f"{path}: field 'tasks': {UnknownNameError('task', TaskSpec.parse(t).task, task_registry.names())}")
+    for m in methods:
+        if m not in method_names():
+            raise ConfigError(f"{path}: field 'methods': {UnknownNameError('method', m, method_names())}")
+    reward_seeds = r.choice("reward_seeds", REWARD_SEEDS, "shared")
+    d = r.sub("demos")
+    demonstrator = d.get("demonstrator", str, "")
+    source = d.choice("source", DEMO_SOURCES, "same")
+    views = d.strings("views", [])
+    image_size = d.get("image_size", int, 84, positive=True)
+    demo_seed = d.get("seed", int, 0)
+    d.done()
+    prof_table = r.sub("profiles", required=True)
+    profiles = {}
+    for pname in prof_table.table:
+        if pname not in PROFILES:
+            raise ConfigError(f"{path}: unknown profile 'profiles.{pname}'; profiles are {', '.join(PROFILES)}")
+        profiles[pname] = _read_profile(pname, prof_table.sub(pname, required=True))
+    r.done()
+    if not profiles:
+        raise ConfigError(f"{path}: field 'profiles' defines no profile; add [profiles.smoke] at least")
+    proto = Protocol(name=name, version=version, description=description, tasks=tasks, methods=methods,
+                     demonstrator=demonstrator, demo_source=source, demo_views=views, demo_image_size=image_size,
+                     demo_seed=demo_seed, reward_seeds=reward_seeds, profiles=profiles, path=path,
+                     deviations=deviations)
+    return proto

@@ -1,0 +1,337 @@
+"""Executing a protocol: demos, then reward models, then RL runs, each stage cached and resumable.
+
+Layout under the output folder ``out``::
+
+    out/cache/demos/<recipe>/           DemoSets, by the hash of what produced them
+    out/cache/models/<fit_key>/         fitted reward models (model.json, weights.pt, fit.json)
+    out/<protocol>/<profile>/protocol.json   which protocol version the results belong to
+    out/<protocol>/<profile>/runs/<run_id>.json   one RunResult per finished run
+
+A run whose result file exists is skipped, so an interrupted protocol resumes where it stopped.
+Demos and reward models are made once, in their own stage, before the RL runs that share them,
+so parallel workers never fit the same model twice.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+import traceback
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from protocols.protocol import Protocol
+from protocols.spec import DemoSelection, RunResult, RunSpec, versions
+from tasks.errors import ConfigError, IrlbenchError
+
+# --- the three stages, each a plain function a worker can run ----------------------------------
+
+
+def demo_requests(sel: DemoSelection):
+    from tasks.demos import DemoRequest
+
+    return [DemoRequest(spec=s, n=sel.n, seed=sel.seed, demonstrator=sel.demonstrator, views=sel.views,
+                        image_size=sel.image_size) for s in sel.specs]
+
+
+def prepare_demos(sel: DemoSelection, cache: Path):
+    """The demos of a selection (generated once into ``cache/demos``)."""
+    from tasks.demos import DemoSet, load_or_collect
+
+    return DemoSet.concat([load_or_collect(req, cache / "demos") for req in demo_requests(sel)])
+
+
+def _make_demo_set(req, cache: Path) -> str:
+    from tasks.demos import load_or_collect
+
+    demos = load_or_collect(req, cache / "demos")
+    return demos.key
+
+
+def model_folder(spec: RunSpec, cache: Path) -> Path:
+    return cache / "models" / f"{spec.method}-{spec.fit_key}"
+
+
+def fit_reward(spec: RunSpec, cache: Path):
+    """The reward model of a run: loaded from the cache, or fitted and saved there atomically."""
+    from methods.registry import get_learner, load_model
+
+    folder = model_folder(spec, cache)
+    if (folder / "model.json").exists():
+        return load_model(folder)
+    learner = get_learner(spec.method)
+    config = learner.make_config(dict(spec.method_config))
+    t0 = time.perf_counter()
+    curve: list[dict] = []
+    if spec.demos is None:  # a method that learns nothing (env_reward)
+        model = learner.model_cls(config, {})
+        demo_key = None
+    else:
+        demos = prepare_demos(spec.demos, cache)
+        model = learner.fit(demos, config, seed=spec.fit_seed, log=lambda step, v: curve.append({"step": step, **v}))
+        demo_key = demos.key
+    fit_s = time.perf_counter() - t0
+    model.meta["fit_seconds"] = fit_s
+    tmp = folder.with_name(f"{folder.name}.tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    model.save(tmp)
+    (tmp / "fit.json").write_text(json.dumps({"curve": curve, "fit_s": fit_s, "demo_key": demo_key,
+                                              "versions": versions()}, indent=1))
+    try:
+        os.replace(tmp, folder)
+    except OSError:  # another worker finished the same model first: identical by construction
+        shutil.rmtree(tmp, ignore_errors=True)
+    return model
+
+
+def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | None = None) -> RunResult:
+    """One run, start to finish: reward model (cached), SAC on it, evaluation curve."""
+    import torch
+
+    from protocols.rl import train_sac
+    from tasks import get_task
+
+    t0 = time.perf_counter()
+    torch.manual_seed(spec.seed)
+    model = fit_reward(spec, cache)
+    t_fit = time.perf_counter() - t0
+    task = get_task(spec.task)
+    tspec = task.resolve(spec.task)
+    views = spec.demos.views if (spec.demos and "frames" in getattr(model, "consumes", ())) else ()
+    size = spec.demos.image_size if spec.demos else 84
+
+    def make_env():
+        return task.make_env(tspec, frame_views=views, image_size=size)
+
+    curve, timings = train_sac(make_env, model, spec.rl, spec.seed, on_eval)
+    timings.update({"model_s": t_fit, "total_s": time.perf_counter() - t0})
+    return RunResult(run_id=spec.run_id, spec=spec.to_json(), curve=curve, timings=timings, versions=versions(),
+                     reward_model={"method": spec.method, "fit_key": spec.fit_key,
+                                   **{k: v for k, v in model.meta.items() if isinstance(v, str | int | float | bool)}})
+
+
+def _worker(kind: str, item: Any, cache: str) -> Any:
+    """Entry point of a worker process (a Ray task, or the serial executor)."""
+    import torch
+
+    torch.set_num_threads(1)  # one core per task: Ray schedules num_cpus=1
+    cache_path = Path(cache)
+    if kind == "demos":
+        return _make_demo_set(item, cache_path)
+    if kind == "fit":
+        fit_reward(item, cache_path)
+        return item.fit_key
+    if kind == "run":
+        return execute_run(item, cache_path)
+    raise ValueError(f"unknown stage {kind!r}")
+
+
+# --- executors ----------------------------------------------------------------------------------
+
+
+class Executor(ABC):
+    """Runs ``_worker(kind, item, cache)`` over items, yielding ``(item, result, error)`` as they finish."""
+
+    parallelism: int = 1
+
+    @abstractmethod
+    def map(self, kind: str, items: list, cache: Path) -> Iterator[tuple[Any, Any, str | None]]: ...
+
+    def close(self) -> None:
+        pass
+
+
+class SerialExecutor(Executor):
+    """In-process, one item at a time: for tests and debugging (Ray has no local mode any more)."""
+
+    def map(self, kind, items, cache):
+        for item in items:
+            try:
+                yield item, _worker(kind, item, str(cache)), None
+            except Exception as e:  # noqa: BLE001 - one failed run must not lose the others
+                yield item, None, _describe(e)
+
+
+class RayExecutor(Executor):
+    """Ray tasks with ``num_cpus=1``. Starts Ray once with the machine's cores, or joins ``address``."""
+
+    def __init__(self, address: str | None = None, num_cpus: int | None = None):
+        import ray
+
+        self._ray = ray
+        address = address or os.environ.get("RAY_ADDRESS")
+        if not ray.is_initialized():
+            if address:
+                ray.init(address=address, include_dashboard=False, log_to_driver=False)
+            else:
+                ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, log_to_driver=False)
+        self.parallelism = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self._remote = ray.remote(num_cpus=1, max_retries=0)(_worker)
+
+    def map(self, kind, items, cache):
+        ray = self._ray
+        pending = {self._remote.remote(kind, item, str(cache)): item for item in items}
+        try:
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                for ref in ready:
+                    item = pending.pop(ref)
+                    try:
+                        yield item, ray.get(ref), None
+                    except Exception as e:  # noqa: BLE001 - RayTaskError wraps the worker's error
+                        yield item, None, _describe(e)
+        finally:
+            for ref in pending:  # interrupted: do not leave orphan work running
+                ray.cancel(ref, force=True)
+
+    def close(self) -> None:
+        if self._ray.is_initialized():
+            self._ray.shutdown()
+
+
+def _describe(e: BaseException) -> str:
+    """The error's last line first (what a progress line shows), then the end of its traceback."""
+    if isinstance(e, IrlbenchError):
+        return f"{type(e).__name__}: {e}"
+    lines = "".join(traceback.format_exception(e)).strip().splitlines()
+    return "\n".join([lines[-1], *lines[-12:-1]])
+
+
+# --- the driver ------------------------------------------------------------------------------
+
+
+@dataclass
+class Progress:
+    """What the driver reports after each finished item."""
+
+    stage: str
+    done: int
+    total: int
+    elapsed_s: float
+    eta_s: float | None
+    label: str
+    error: str | None = None
+
+    def line(self) -> str:
+        eta = "?" if self.eta_s is None else _fmt_s(self.eta_s)
+        status = "FAILED: " + self.error.splitlines()[0] if self.error else "done"
+        return (f"[{self.stage} {self.done}/{self.total}] {self.label} {status}; "
+                f"elapsed {_fmt_s(self.elapsed_s)}, ETA {eta}")
+
+
+def _fmt_s(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+@dataclass
+class RunSummary:
+    protocol: str
+    profile: str
+    folder: Path
+    total: int
+    skipped: int
+    finished: int
+    failures: list[tuple[str, str]] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+class ProtocolMismatchError(ConfigError):
+    """The results folder holds runs of another version of the protocol."""
+
+
+def results_folder(out: Path, protocol: str, profile: str) -> Path:
+    return Path(out) / protocol / profile
+
+
+def _check_folder(folder: Path, proto: Protocol, profile: str, allow_mixed: bool) -> None:
+    meta_path = folder / "protocol.json"
+    meta = {"name": proto.name, "version": proto.version, "fingerprint": proto.fingerprint(), "profile": profile}
+    if meta_path.exists():
+        old = json.loads(meta_path.read_text())
+        if old.get("fingerprint") != meta["fingerprint"] and not allow_mixed:
+            runs = sorted(p.stem for p in (folder / "runs").glob("*.json"))
+            raise ProtocolMismatchError(
+                f"{folder} holds {len(runs)} runs of protocol {old.get('name')!r} version {old.get('version')} "
+                f"(fingerprint {old.get('fingerprint')}), not of the current version {proto.version} "
+                f"({meta['fingerprint']}); runs: {', '.join(runs[:5])}{' ...' if len(runs) > 5 else ''}. "
+                "Use another --out, or pass --allow-mixed to add to them anyway. Nothing was changed.")
+    folder.mkdir(parents=True, exist_ok=True)
+    meta_path.write_text(json.dumps(meta, indent=1))
+
+
+def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | None = None,
+                 progress: Callable[[Progress], None] | None = None, allow_mixed: bool = False) -> RunSummary:
+    """Run every unfinished RunSpec of ``proto`` at ``profile``; results go to ``out``."""
+    t0 = time.perf_counter()
+    out = Path(out)
+    cache = out / "cache"
+    runs = proto.expand(profile)
+    folder = results_folder(out, proto.name, profile)
+    _check_folder(folder, proto, profile, allow_mixed)
+    run_dir = folder / "runs"
+    todo = [r for r in runs if not (run_dir / f"{r.run_id}.json").exists()]
+    summary = RunSummary(proto.name, profile, folder, total=len(runs), skipped=len(runs) - len(todo), finished=0)
+    if not todo:
+        return summary
+    own_executor = executor is None
+    executor = executor or RayExecutor()
+    report = progress or (lambda p: None)
+    try:
+        # Stage 1: demo sets not yet cached (only for models not yet fitted).
+        unfitted = {r.fit_key: r for r in todo if not (model_folder(r, cache) / "model.json").exists()}
+        reqs = {req.recipe(): req for r in unfitted.values() if r.demos for req in demo_requests(r.demos)}
+        missing = [q for k, q in sorted(reqs.items()) if not (cache / "demos" / k / "manifest.json").exists()]
+        failed_demos = _stage(executor, "demos", missing, cache, report,
+                              lambda q: f"{q.n} {q.demonstrator or 'default'} demos of {q.spec}", summary)
+        failed_recipes = {q.recipe() for q in failed_demos}
+        # Stage 2: reward models, once per fit key (skipping those whose demos failed).
+        fits = [r for r in unfitted.values()
+                if not (r.demos and {q.recipe() for q in demo_requests(r.demos)} & failed_recipes)]
+        failed_fits = {r.fit_key for r in _stage(executor, "fit", fits, cache, report,
+                                                 lambda r: f"fit {r.method} ({r.fit_key})", summary)}
+        failed_fits |= set(unfitted) - {r.fit_key for r in fits}
+        # Stage 3: RL runs; each result is written as soon as it arrives.
+        def save(r: RunSpec, result: RunResult) -> None:
+            result.save(run_dir / f"{r.run_id}.json")
+            summary.finished += 1
+
+        for r in todo:
+            if r.fit_key in failed_fits:
+                summary.failures.append((f"run: {r.label()}", "skipped: its reward model could not be made"))
+        _stage(executor, "run", [r for r in todo if r.fit_key not in failed_fits], cache, report,
+               lambda r: r.label(), summary, on_result=save)
+    finally:
+        if own_executor:
+            executor.close()
+    summary.seconds = time.perf_counter() - t0
+    return summary
+
+
+def _stage(executor: Executor, kind: str, items: list, cache: Path, report: Callable[[Progress], None],
+           label: Callable[[Any], str], summary: RunSummary, on_result: Callable | None = None) -> list:
+    """Runs one stage; returns the items that failed."""
+    failed: list = []
+    if not items:
+        return failed
+    t0 = time.perf_counter()
+    for done, (item, result, error) in enumerate(executor.map(kind, items, cache), start=1):
+        if error is None and on_result:
+            on_result(item, result)
+        if error is not None:
+            summary.failures.append((f"{kind}: {label(item)}", error))
+            failed.append(item)
+        elapsed = time.perf_counter() - t0
+        eta = elapsed / done * (len(items) - done)
+        report(Progress(kind, done, len(items), elapsed, eta, label(item), error))
+    return failed
+
+
+def iter_results(out: Path, protocol: str, profile: str) -> Iterable[RunResult]:
+    for path in sorted((results_folder(out, protocol, profile) / "runs").glob("*.json")):
+        yield RunResult.load(path)

@@ -1,0 +1,160 @@
+"""RunSpec and RunResult: one cell of a protocol's grid, and what running it produced."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import platform
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tasks.errors import CorruptFileError
+
+RUN_CODE_VERSION = 1
+"""Bump when a change to RL, evaluation or execution changes what a RunSpec produces."""
+
+
+def content_hash(obj: Any, n: int = 16) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:n]
+
+
+@dataclass(frozen=True)
+class DemoSelection:
+    """Which demos a reward is learned from: ``n`` per spec, from the cached sets of ``specs``."""
+
+    specs: tuple[str, ...]
+    demonstrator: str
+    n: int
+    seed: int = 0
+    views: tuple[str, ...] = ()
+    image_size: int = 84
+
+
+@dataclass(frozen=True)
+class RLConfig:
+    """SAC (stable-baselines3) and evaluation budgets. Profiles scale these; methods never see them."""
+
+    total_steps: int
+    eval_every: int
+    eval_episodes: int
+    learning_starts: int = 1000
+    n_envs: int = 1
+    batch_size: int = 256
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    tau: float = 0.005
+    train_freq: int = 1
+    gradient_steps: int = 1
+    buffer_size: int = 1_000_000
+    net_arch: tuple[int, ...] = (256, 256)
+    eval_seed_offset: int = 42
+    """Evaluation env seed = run seed + this (the reference's convention)."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run: learn (or load) a reward on ``demos`` and train SAC with it on ``task``.
+
+    ``profile`` is a label only: the run id hashes what the run *does*, so two profiles with
+    the same budgets share their results.
+    """
+
+    protocol: str
+    task: str
+    method: str
+    seed: int
+    rl: RLConfig
+    demos: DemoSelection | None = None
+    method_config: tuple[tuple[str, Any], ...] = ()
+    fit_seed: int = 0
+    profile: str = field(default="", compare=False)
+
+    def content(self) -> dict:
+        d = asdict(self)
+        d.pop("profile")
+        d["code"] = RUN_CODE_VERSION
+        return d
+
+    @property
+    def run_id(self) -> str:
+        return content_hash(self.content())
+
+    @property
+    def fit_key(self) -> str:
+        """Hash of what fixes the fitted reward model, shared by runs that differ only in RL."""
+        return content_hash({"method": self.method, "config": list(self.method_config),
+                             "demos": asdict(self.demos) if self.demos else None, "fit_seed": self.fit_seed})
+
+    def label(self) -> str:
+        return f"{self.method} on {self.task} seed {self.seed}"
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, d: dict) -> RunSpec:
+        d = dict(d)
+        rl = d.pop("rl")
+        rl["net_arch"] = tuple(rl["net_arch"])
+        demos = d.pop("demos")
+        if demos is not None:
+            demos = DemoSelection(**{**demos, "specs": tuple(demos["specs"]), "views": tuple(demos["views"])})
+        mc = tuple((k, v) for k, v in d.pop("method_config"))
+        return cls(rl=RLConfig(**rl), demos=demos, method_config=mc, **d)
+
+
+def versions() -> dict[str, str]:
+    """Versions of the code that produced a result (for comparing runs across releases)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version(), "run_code": str(RUN_CODE_VERSION)}
+    for pkg in ("irlbench", "torch", "stable-baselines3", "gymnasium", "mujoco", "numpy", "ray"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "absent"
+    return out
+
+
+@dataclass
+class RunResult:
+    """The evaluation curve and final numbers of one run, with versions and timings.
+
+    ``curve`` rows: ``{"step", "success", "score", "env_return", "learned_return"}``, each the
+    mean over the evaluation episodes at that env step. ``final`` is the last row.
+    """
+
+    run_id: str
+    spec: dict
+    curve: list[dict]
+    timings: dict[str, float]
+    versions: dict[str, str]
+    reward_model: dict = field(default_factory=dict)
+    host: str = field(default_factory=platform.node)
+
+    @property
+    def final(self) -> dict:
+        return self.curve[-1] if self.curve else {}
+
+    def to_json(self) -> dict:
+        return {**dataclasses.asdict(self), "final": self.final}
+
+    def save(self, path: Path) -> None:
+        """Atomic: write a temporary file in the same folder, then rename it into place."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(self.to_json(), indent=1, default=str))
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Path) -> RunResult:
+        try:
+            d = json.loads(Path(path).read_text())
+            d.pop("final", None)
+            return cls(**d)
+        except (OSError, json.JSONDecodeError, TypeError) as e:
+            raise CorruptFileError(f"result file {path} is unreadable ({e}); delete it and rerun the protocol "
+                                   "(finished runs are skipped)") from e

@@ -1,0 +1,32 @@
+"""Results as pandas frames: one row per (run, evaluation point), and one per run (final numbers)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from protocols.runner import iter_results
+from tasks.errors import ConfigError
+
+
+def curves_frame(out: Path, protocol: str, profile: str) -> pd.DataFrame:
+    """Every evaluation point of every finished run of ``protocol`` at ``profile``."""
+    rows = []
+    for res in iter_results(out, protocol, profile):
+        spec = res.spec
+        n_demos = spec["demos"]["n"] if spec.get("demos") else 0
+        for point in res.curve:
+            rows.append({"run_id": res.run_id, "protocol": spec["protocol"], "profile": profile,
+                         "task": spec["task"], "method": spec["method"], "seed": spec["seed"],
+                         "n_demos": n_demos, **point})
+    if not rows:
+        raise ConfigError(f"no finished runs of {protocol!r} at profile {profile!r} under {out}; "
+                          f"run `irlbench run {protocol} --profile {profile} --out {out}` first")
+    return pd.DataFrame(rows)
+
+
+def finals_frame(curves: pd.DataFrame) -> pd.DataFrame:
+    """The last evaluation point of each run."""
+    idx = curves.groupby("run_id")["step"].idxmax()
+    return curves.loc[idx].reset_index(drop=True)

@@ -1,0 +1,92 @@
+"""Learned reward along episodes (appendix Figures 7–12) and offline reward checks.
+
+Episodes come from the task itself: successful ones from the scripted expert, a failed one
+from the same expert slowed down so that it approaches the goal but runs out of time (the
+failure of appendix Figure 12).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import kendalltau
+
+from methods.base import ObsBatch, RewardModel
+from tasks import get_task
+from tasks.demos import DemoRequest, collect_demos
+
+
+@dataclass
+class Episode:
+    batch: ObsBatch
+    success: bool
+    label: str
+
+
+class _SlowedPolicy:
+    def __init__(self, policy, factor: float):
+        self.policy, self.factor = policy, factor
+
+    def reset(self, env) -> None:
+        self.policy.reset(env)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self.factor * np.asarray(self.policy.act(obs))
+
+
+def rollout(spec: str, policy, seed: int, views: tuple[str, ...] = (), image_size: int = 84) -> Episode:
+    """One episode of ``policy`` on ``spec``, with the observations a reward model reads."""
+    task = get_task(spec)
+    env = task.make_env(task.resolve(spec), frame_views=views, image_size=image_size)
+    obs, info = env.reset(seed=seed)
+    policy.reset(env.unwrapped)
+    boxes, states, rews, frames = [], [], [], []
+    done = False
+    while not done:
+        obs, r, term, trunc, info = env.step(policy.act(obs))
+        done = term or trunc
+        boxes.append(info["boxes"])
+        states.append(obs)
+        rews.append(r)
+        if "frames" in info:
+            frames.append(info["frames"])
+    env.close()
+    batch = ObsBatch(frames=np.stack(frames) if frames else None, boxes=np.stack(boxes),
+                     states=np.stack(states).astype(np.float32), env_rewards=np.asarray(rews, np.float32))
+    return Episode(batch, bool(info["success"]), "")
+
+
+def example_episodes(spec: str, seed: int = 1000, views: tuple[str, ...] = (), image_size: int = 84,
+                     slow_factor: float = 0.2) -> list[Episode]:
+    """Two successful expert episodes and one failed (slowed-expert) episode."""
+    task = get_task(spec)
+    tspec = task.resolve(spec)
+    out: list[Episode] = []
+    s = seed
+    while sum(e.success for e in out) < 2 and s < seed + 50:
+        ep = rollout(spec, task.expert(tspec), s, views, image_size)
+        if ep.success:
+            ep.label = f"success {sum(e.success for e in out) + 1} (expert, seed {s})"
+            out.append(ep)
+        s += 1
+    for s in range(seed, seed + 50):
+        ep = rollout(spec, _SlowedPolicy(task.expert(tspec), slow_factor), s, views, image_size)
+        if not ep.success:
+            ep.label = f"failure (expert slowed ×{slow_factor}, seed {s})"
+            out.append(ep)
+            break
+    return out
+
+
+def kendall_tau_on_demos(model: RewardModel, spec: str, demonstrator: str, n: int = 16, seed: int = 100_000,
+                         views: tuple[str, ...] = (), image_size: int = 84) -> dict[str, float]:
+    """Kendall's τ between reward and time on ``n`` fresh successful demos (seeds disjoint from training)."""
+    demos = collect_demos(DemoRequest(spec=spec, n=n, seed=seed, demonstrator=demonstrator, views=views,
+                                      image_size=image_size))
+    taus = []
+    for traj in demos:
+        r = model.rewards(ObsBatch.from_trajectory(traj))
+        taus.append(kendalltau(np.arange(len(r)), r).statistic)
+    taus_arr = np.asarray(taus, dtype=float)
+    return {"tau_mean": float(np.nanmean(taus_arr)), "tau_min": float(np.nanmin(taus_arr)), "n": len(taus)}

@@ -1,0 +1,60 @@
+"""Stage 1: tasks — environments, experts, cameras, object boxes, demonstrations.
+
+``import tasks`` is cheap: it loads neither MuJoCo nor pymunk. Task families register
+themselves here by ``"module:attr"`` and are imported at first use.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from tasks.base import Policy, Task, TaskSpec
+from tasks.errors import ConfigError, CorruptFileError, IrlbenchError, ShapeError, UnknownNameError
+from tasks.registry import Registry
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+registry: Registry[type[Task]] = Registry("task")
+registry.register("xarm/reach", "tasks.xarm.reach:ReachTask")
+
+_GYM_IDS = {
+    "irlbench/XArmReach-v0": ("xarm/reach", "tasks.xarm.reach:make_reach_env"),
+}
+
+
+def get_task(name: str | TaskSpec) -> Task:
+    """The task object for a name or spec (``xarm/reach``, ``xarm/reach:xarm``)."""
+    spec = TaskSpec.parse(name)
+    return registry.get(spec.task)()
+
+
+def make_env(spec: str | TaskSpec, **kwargs: object) -> gym.Env:
+    """Make the env of a task spec (see :meth:`Task.make_env`)."""
+    task = get_task(spec)
+    return task.make_env(task.resolve(spec), **kwargs)
+
+
+def register_gym_envs() -> None:
+    """Register every task env with gymnasium under the ``irlbench/`` namespace (idempotent)."""
+    import gymnasium as gym
+
+    for gym_id, (_, entry) in _GYM_IDS.items():
+        if gym_id not in gym.registry:
+            gym.register(id=gym_id, entry_point=entry)
+
+
+__all__ = [
+    "ConfigError",
+    "CorruptFileError",
+    "IrlbenchError",
+    "Policy",
+    "ShapeError",
+    "Task",
+    "TaskSpec",
+    "UnknownNameError",
+    "get_task",
+    "make_env",
+    "register_gym_envs",
+    "registry",
+]

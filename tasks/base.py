@@ -1,0 +1,139 @@
+"""The task contract: a named environment family, its specs, envs, experts and demos.
+
+Every step's ``info`` of a task env carries:
+
+* ``success`` (bool): the task's success test, latched over the episode where the task says so;
+* ``is_success``: the same value, so stable-baselines3's success counters work;
+* ``score`` (float in [0, 1]): the task's success measure (xArm: 1.0/0.0 as ``success``;
+  X-MAGICAL: the fraction of debris in the goal zone);
+* ``env_reward`` (float): the environment's own reward for this step (also the step's return value);
+* ``boxes`` (N, 4) float32: the object boxes after the step, in the task's object order, as
+  normalised ``(x1, y1, x2, y2)`` image coordinates of the task's first view;
+* ``frames`` (V, H, W, 3) uint8: only when the env was made with ``frame_views``: the views a reward
+  model needs, rendered after the step (so a wrapper never renders after an auto-reset).
+"""
+
+from __future__ import annotations
+
+import re
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, ClassVar, Protocol
+
+import numpy as np
+
+from tasks.errors import ConfigError, UnknownNameError
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from tasks.demos import Trajectory
+
+_SPEC_RE = re.compile(r"^(?P<task>[a-z0-9_\-]+/[a-z0-9_\-]+)(:(?P<emb>[a-z0-9_\-]*))?(:(?P<var>[a-z0-9_\-]*))?$")
+
+
+@dataclass(frozen=True, order=True)
+class TaskSpec:
+    """Names one environment: task family, embodiment (the agent) and environment variant.
+
+    Written as ``task[:embodiment[:variant]]``, e.g. ``xarm/reach`` or
+    ``xmagical/sweep-to-top:gripper:diverse``. Empty fields mean the task's defaults;
+    :meth:`Task.resolve` fills them in.
+    """
+
+    task: str
+    embodiment: str = ""
+    variant: str = ""
+
+    @classmethod
+    def parse(cls, text: str | TaskSpec) -> TaskSpec:
+        if isinstance(text, TaskSpec):
+            return text
+        m = _SPEC_RE.match(text.strip())
+        if not m:
+            raise ConfigError(
+                f"malformed task spec {text!r}; expected 'family/task[:embodiment[:variant]]', e.g. 'xarm/reach'"
+            )
+        return cls(m["task"], m["emb"] or "", m["var"] or "")
+
+    def __str__(self) -> str:
+        parts = [self.task, self.embodiment, self.variant]
+        while len(parts) > 1 and not parts[-1]:
+            parts.pop()
+        return ":".join(parts)
+
+
+class Policy(Protocol):
+    """A scripted controller: ``reset`` at each episode start, then ``act(obs) -> action``."""
+
+    def reset(self, env: gym.Env) -> None: ...
+
+    def act(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+class Task(ABC):
+    """A registered task family. Subclasses set the class attributes and the four methods."""
+
+    name: ClassVar[str]
+    """Registry name, ``family/task``."""
+    embodiments: ClassVar[tuple[str, ...]]
+    """The agents RL can train; the first is the default."""
+    variants: ClassVar[tuple[str, ...]]
+    """Environment variants; the first is the default."""
+    demonstrators: ClassVar[tuple[str, ...]]
+    """Who can make demos (``hand``, ``xarm``, ``scripted`` ...); the first is the default."""
+    views: ClassVar[tuple[str, ...]]
+    """Camera names; boxes are in the first one's image coordinates."""
+    objects: ClassVar[tuple[str, ...]]
+    """The object order of ``boxes``."""
+    inputs: ClassVar[frozenset[str]] = frozenset({"frames", "boxes", "state"})
+    """What reward learners can consume from this task's demos."""
+    full_demo_count: ClassVar[int]
+    """The size of the paper's full demo set."""
+    episode_steps: ClassVar[int]
+    """RL episode length (TimeLimit)."""
+
+    def resolve(self, spec: TaskSpec | str) -> TaskSpec:
+        """Fill defaults and check the embodiment and variant; error lists the valid names."""
+        spec = TaskSpec.parse(spec)
+        if spec.task != self.name:
+            raise ConfigError(f"spec {spec} is not for task {self.name}")
+        emb = spec.embodiment or self.embodiments[0]
+        var = spec.variant or self.variants[0]
+        if emb not in self.embodiments:
+            raise UnknownNameError(f"embodiment of {self.name}", emb, self.embodiments)
+        if var not in self.variants:
+            raise UnknownNameError(f"variant of {self.name}", var, self.variants)
+        return replace(spec, embodiment=emb, variant=var)
+
+    def check_demonstrator(self, demonstrator: str) -> str:
+        demonstrator = demonstrator or self.demonstrators[0]
+        if demonstrator not in self.demonstrators:
+            raise UnknownNameError(f"demonstrator of {self.name}", demonstrator, self.demonstrators)
+        return demonstrator
+
+    def check_views(self, views: tuple[str, ...]) -> tuple[str, ...]:
+        for v in views:
+            if v not in self.views:
+                raise UnknownNameError(f"camera view of {self.name}", v, self.views)
+        return tuple(views)
+
+    @abstractmethod
+    def gym_id(self, spec: TaskSpec) -> str:
+        """The gymnasium id (``irlbench/...``) of this spec's env."""
+
+    @abstractmethod
+    def make_env(
+        self, spec: TaskSpec, *, frame_views: tuple[str, ...] = (), image_size: int = 84, **kwargs: object
+    ) -> gym.Env:
+        """A fresh env (with its TimeLimit). ``frame_views`` puts those views into ``info['frames']``."""
+
+    @abstractmethod
+    def expert(self, spec: TaskSpec) -> Policy:
+        """The scripted expert for the RL embodiment of ``spec``."""
+
+    @abstractmethod
+    def record_demo(
+        self, spec: TaskSpec, demonstrator: str, seed: int, *, views: tuple[str, ...] = (), image_size: int = 84
+    ) -> Trajectory:
+        """Roll out ``demonstrator`` once from ``seed``; frames only for ``views`` (none: no rendering)."""

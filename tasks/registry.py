@@ -1,0 +1,53 @@
+"""A small name -> object registry with lazy ``"module:attr"`` values.
+
+Used for tasks (here) and methods (``methods.registry``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Iterator
+from typing import Generic, TypeVar
+
+from tasks.errors import ConfigError, UnknownNameError
+
+T = TypeVar("T")
+
+
+def import_object(path: str) -> object:
+    """Import ``"package.module:attr"`` and return the attribute."""
+    module, _, attr = path.partition(":")
+    if not attr:
+        raise ConfigError(f"entry point {path!r} must look like 'package.module:attr'")
+    return getattr(importlib.import_module(module), attr)
+
+
+class Registry(Generic[T]):
+    """Names to objects; a value may be given as ``"module:attr"`` and is imported at first ``get``."""
+
+    def __init__(self, kind: str):
+        self.kind = kind
+        self._items: dict[str, T | str] = {}
+
+    def register(self, name: str, value: T | str, *, replace: bool = False) -> None:
+        if name in self._items and not replace:
+            raise ConfigError(f"{self.kind} {name!r} is already registered; pass replace=True to override")
+        self._items[name] = value
+
+    def get(self, name: str) -> T:
+        if name not in self._items:
+            raise UnknownNameError(self.kind, name, self._items)
+        value = self._items[name]
+        if isinstance(value, str):
+            value = import_object(value)  # type: ignore[assignment]
+            self._items[name] = value
+        return value  # type: ignore[return-value]
+
+    def names(self) -> list[str]:
+        return sorted(self._items)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._items
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.names())

@@ -1,0 +1,23 @@
+"""Shared fixtures: one-thread torch, offscreen MuJoCo, and the toy task registered for pipeline tests."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+import tasks  # noqa: E402
+
+torch.set_num_threads(1)
+
+if "toy/reach" not in tasks.registry:
+    tasks.registry.register("toy/reach", "tests.toy_task:ToyReachTask")
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(0)
