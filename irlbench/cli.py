@@ -108,6 +108,14 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_reproduce(args) -> int:
+    rc = cmd_run(args)
+    if rc:
+        print("some runs failed; the report covers the finished ones", file=sys.stderr)
+    args.no_offline_check = False
+    return cmd_report(args) or rc
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="irlbench", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -139,15 +147,17 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--set", nargs="*", metavar="KEY=VALUE", help="method config overrides")
     sp.set_defaults(fn=cmd_fit)
 
-    sp = sub.add_parser("run", help="run a protocol (resumes: finished runs are skipped)")
-    sp.add_argument("protocol", help="protocol name or path to a .toml file")
-    sp.add_argument("--profile", default="smoke", choices=["smoke", "small", "paper"])
-    sp.add_argument("--address", help="Ray cluster address (default: $RAY_ADDRESS, else a local Ray)")
-    sp.add_argument("--workers", type=int, help="local Ray CPUs (default: all cores)")
-    sp.add_argument("--serial", action="store_true", help="run in this process, without Ray")
-    sp.add_argument("--allow-mixed", action="store_true", help="add to results of another protocol version")
-    out_arg(sp)
-    sp.set_defaults(fn=cmd_run)
+    for name, fn, help_ in (("run", cmd_run, "run a protocol (resumes: finished runs are skipped)"),
+                            ("reproduce", cmd_reproduce, "run a protocol, then write its report")):
+        sp = sub.add_parser(name, help=help_)
+        sp.add_argument("protocol", help="protocol name or path to a .toml file")
+        sp.add_argument("--profile", default="smoke", choices=["smoke", "small", "paper"])
+        sp.add_argument("--address", help="Ray cluster address (default: $RAY_ADDRESS, else a local Ray)")
+        sp.add_argument("--workers", type=int, help="local Ray CPUs (default: all cores)")
+        sp.add_argument("--serial", action="store_true", help="run in this process, without Ray")
+        sp.add_argument("--allow-mixed", action="store_true", help="add to results of another protocol version")
+        out_arg(sp)
+        sp.set_defaults(fn=fn)
 
     sp = sub.add_parser("report", help="tables and figures of a protocol's results")
     sp.add_argument("protocol")

@@ -160,16 +160,19 @@ class SerialExecutor(Executor):
 class RayExecutor(Executor):
     """Ray tasks with ``num_cpus=1``. Starts Ray once with the machine's cores, or joins ``address``."""
 
-    def __init__(self, address: str | None = None, num_cpus: int | None = None):
+    def __init__(self, address: str | None = None, num_cpus: int | None = None, setup_hook: str | None = None):
+        """``setup_hook``: ``"module.function"`` every worker runs first (e.g. to register an outside task)."""
         import ray
 
         self._ray = ray
         address = address or os.environ.get("RAY_ADDRESS")
+        runtime_env = {"worker_process_setup_hook": setup_hook} if setup_hook else None
         if not ray.is_initialized():
             if address:
-                ray.init(address=address, include_dashboard=False, log_to_driver=False)
+                ray.init(address=address, include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
             else:
-                ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, log_to_driver=False)
+                ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, log_to_driver=False,
+                         runtime_env=runtime_env)
         self.parallelism = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._remote = ray.remote(num_cpus=1, max_retries=0)(_worker)
 

@@ -129,8 +129,10 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
         lines.append(f"| {method} | {len(g)} | {g.total_s.median():.0f} | {g.rl_s.median():.0f} "
                      f"| {g.eval_s.median():.0f} | {g.env_steps_per_s.median():.0f} |")
     lines += ["", "## Deviations from the paper's protocol", ""]
-    lines += [f"- {d}" for d in proto.deviations] or ["- none"]
+    lines += [f"- {d}" for d in proto.deviations]
     prof = proto.profile(profile)
+    if profile == "paper" and not proto.deviations:
+        lines.append("- none")
     if profile != "paper":
         lines.append(f"- Profile `{profile}` scales budgets down: {prof.seeds} seeds, {prof.rl.total_steps} env steps, "
                      f"{prof.rl.eval_episodes} evaluation episodes, demos = {prof.demos}, fit overrides "

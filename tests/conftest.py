@@ -10,12 +10,10 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
-import tasks  # noqa: E402
+from tests.toy_task import register  # noqa: E402
 
 torch.set_num_threads(1)
-
-if "toy/reach" not in tasks.registry:
-    tasks.registry.register("toy/reach", "tests.toy_task:ToyReachTask")
+register()
 
 
 @pytest.fixture

@@ -111,3 +111,11 @@ class ToyReachTask(Task):
                           actions=np.stack(actions).astype(np.float32), env_rewards=np.array(rewards, np.float32),
                           scores=np.array(scores, np.float32), success=bool(info["success"]), spec=str(spec),
                           demonstrator=demonstrator, seed=seed, meta={"speed": expert.speed})
+
+
+def register() -> None:
+    """Register the toy task (a Ray ``worker_process_setup_hook`` for tests that use Ray)."""
+    import tasks
+
+    if "toy/reach" not in tasks.registry:
+        tasks.registry.register("toy/reach", "tests.toy_task:ToyReachTask")

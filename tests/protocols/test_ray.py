@@ -1,0 +1,35 @@
+"""Ray executes the same RunSpecs as the serial executor and gives the same numbers."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from protocols.protocol import load_protocol
+from protocols.runner import RayExecutor, SerialExecutor, run_protocol
+
+from .test_protocol import TOY, write
+
+pytest.importorskip("ray")
+
+
+def test_ray_matches_serial(tmp_path, monkeypatch):
+    # Ray's workers are new processes: they find tests.toy_task through PYTHONPATH, inherited from here.
+    monkeypatch.setenv("PYTHONPATH", str(Path(__file__).resolve().parents[2]))
+    proto = load_protocol(write(tmp_path, TOY.replace('"env_reward", "graphirl"', '"env_reward"')))
+    serial = run_protocol(proto, "smoke", tmp_path / "serial", SerialExecutor())
+    ex = RayExecutor(num_cpus=2, setup_hook="tests.toy_task.register")
+    try:
+        assert ex.parallelism == 2
+        lines = []
+        par = run_protocol(proto, "smoke", tmp_path / "ray", ex, progress=lambda p: lines.append(p.line()))
+    finally:
+        ex.close()
+    assert par.finished == 2 and not par.failures, par.failures
+    assert "[run 2/2]" in lines[-1] and "ETA" in lines[-1]
+    for path in sorted((serial.folder / "runs").glob("*.json")):
+        a = json.loads(path.read_text())["curve"]
+        b = json.loads((par.folder / "runs" / path.name).read_text())["curve"]
+        assert a == b

@@ -1,0 +1,66 @@
+"""The learned-reward vec-env wrapper and evaluation."""
+
+from __future__ import annotations
+
+import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from methods.base import ObsBatch, RewardModel
+from protocols.rl import LearnedRewardVecEnv, evaluate
+from tests.toy_task import ToyExpert, ToyReachTask
+
+
+class CountingModel(RewardModel):
+    """Reward = −(effector x of the state); records each call's batch."""
+
+    method = "counting"
+
+    def __init__(self):
+        super().__init__(None)
+        self.calls: list[ObsBatch] = []
+
+    def rewards(self, batch: ObsBatch) -> np.ndarray:
+        self.calls.append(batch)
+        return -batch.states[:, 0].astype(np.float32)
+
+
+def make_env():
+    return ToyReachTask().make_env(None)
+
+
+def test_one_model_call_per_step_for_all_envs_and_terminal_obs_used():
+    model = CountingModel()
+    venv = LearnedRewardVecEnv(DummyVecEnv([make_env] * 3), model)
+    venv.seed(0)
+    venv.reset()
+    for t in range(ToyReachTask.episode_steps):
+        obs, rew, done, infos = venv.step(np.ones((3, 2), np.float32))
+        assert len(model.calls) == t + 1
+        batch = model.calls[-1]
+        assert batch.boxes.shape == (3, 2, 4) and batch.states.shape == (3, 5)
+        for i in range(3):
+            assert infos[i]["learned_reward"] == rew[i]
+            assert rew[i] != infos[i]["env_reward"]  # replaced, and the env's own reward is kept
+    # The last step ended every episode: the reward must come from the terminal state, not the reset one.
+    assert done.all()
+    terminal = np.stack([info["terminal_observation"] for info in infos])
+    np.testing.assert_allclose(rew, -terminal[:, 0])
+    assert not np.allclose(rew, -obs[:, 0])
+
+
+class ExpertAgent:
+    def __init__(self, speed):
+        self.expert = ToyExpert(speed)
+
+    def predict(self, obs, deterministic=True):
+        return self.expert.act(obs), None
+
+
+def test_evaluate_latches_success_and_is_seeded():
+    good = evaluate(ExpertAgent(1.0), make_env, CountingModel(), episodes=4, seed=42)
+    idle = evaluate(ExpertAgent(0.0), make_env, CountingModel(), episodes=4, seed=42)
+    assert good["success"] == 1.0 and good["score"] == 1.0
+    assert idle["success"] == 0.0 and idle["env_return"] < good["env_return"]
+    a, b = (evaluate(ExpertAgent(0.5), make_env, CountingModel(), 3, seed=7) for _ in range(2))
+    assert a == b
+    assert np.isfinite(good["learned_return"])

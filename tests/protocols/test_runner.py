@@ -1,0 +1,86 @@
+"""The runner: stages, caching, atomic results, and resuming an interrupted protocol."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from protocols.protocol import load_protocol
+from protocols.runner import ProtocolMismatchError, SerialExecutor, run_protocol
+from protocols.spec import RunResult
+
+from .test_protocol import TOY, write
+
+
+class Interrupt(BaseException):
+    """Stands in for Ctrl-C: not an Exception, so no executor swallows it."""
+
+
+def test_interrupted_protocol_resumes_without_loss_or_duplicates(tmp_path):
+    proto = load_protocol(write(tmp_path, TOY))
+    out = tmp_path / "out"
+    seen: list[str] = []
+
+    def stop_after_first_run(p):
+        seen.append(f"{p.stage}:{p.label}")
+        if p.stage == "run" and p.done == 1:
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_protocol(proto, "smoke", out, SerialExecutor(), progress=stop_after_first_run)
+    runs_dir = out / "toy" / "smoke" / "runs"
+    first = sorted(runs_dir.glob("*.json"))
+    assert len(first) == 1
+    kept = first[0].read_bytes()
+    assert [s.split(":")[0] for s in seen] == ["demos", "fit", "fit", "run"]
+
+    resumed: list[str] = []
+    summary = run_protocol(proto, "smoke", out, SerialExecutor(), progress=lambda p: resumed.append(p.stage))
+    assert summary.skipped == 1 and summary.finished == 3 and not summary.failures
+    assert resumed == ["run", "run", "run"]  # demos and models came from the cache
+    files = sorted(runs_dir.glob("*.json"))
+    assert len(files) == 4 and first[0].read_bytes() == kept
+    assert {f.stem for f in files} == {r.run_id for r in proto.expand("smoke")}
+    assert not list(out.rglob("*.tmp*"))
+    res = RunResult.load(files[0])
+    assert res.curve[0]["step"] == 0 and res.curve[-1]["step"] == 300
+    assert {"success", "score", "env_return", "learned_return"} <= set(res.final)
+
+    again = run_protocol(proto, "smoke", out, SerialExecutor())
+    assert again.skipped == 4 and again.finished == 0
+
+
+def test_same_run_spec_gives_same_numbers(tmp_path):
+    proto = load_protocol(write(tmp_path, TOY.replace("seeds = 2", "seeds = 1")))
+    a = run_protocol(proto, "smoke", tmp_path / "a", SerialExecutor())
+    b = run_protocol(proto, "smoke", tmp_path / "b", SerialExecutor())
+    for path in sorted((a.folder / "runs").glob("*.json")):
+        ca = json.loads(path.read_text())["curve"]
+        cb = json.loads((b.folder / "runs" / path.name).read_text())["curve"]
+        assert ca == cb
+
+
+def test_results_of_another_protocol_version_are_not_mixed(tmp_path):
+    out = tmp_path / "out"
+    run_protocol(load_protocol(write(tmp_path, TOY.replace("seeds = 2", "seeds = 1"))), "smoke", out,
+                 SerialExecutor())
+    before = sorted(p.read_bytes() for p in (out / "toy" / "smoke" / "runs").glob("*.json"))
+    changed = load_protocol(write(tmp_path, TOY.replace("version = 1", "version = 2").replace("seeds = 2", "seeds = 1")))
+    with pytest.raises(ProtocolMismatchError, match=r"holds 2 runs of protocol 'toy' version 1.*--allow-mixed"):
+        run_protocol(changed, "smoke", out, SerialExecutor())
+    assert sorted(p.read_bytes() for p in (out / "toy" / "smoke" / "runs").glob("*.json")) == before
+
+
+def test_a_failing_fit_is_reported_and_other_runs_finish(tmp_path, monkeypatch):
+    proto = load_protocol(write(tmp_path, TOY.replace("seeds = 2", "seeds = 1")))
+    import methods.graphirl as g
+
+    def broken(self, *a, **k):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(g.GraphIRLLearner, "_fit", broken)
+    summary = run_protocol(proto, "smoke", tmp_path / "out", SerialExecutor())
+    assert summary.finished == 1  # env_reward
+    assert any("boom" in err for _, err in summary.failures)
+    assert any("skipped" in err for _, err in summary.failures)

@@ -1,0 +1,55 @@
+"""The command line, end to end on the toy task: list, demos, fit, run, report, and its errors."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from irlbench.cli import main
+from tests.protocols.test_protocol import TOY, write
+
+
+def test_list(capsys):
+    assert main(["list", "methods"]) == 0
+    out = capsys.readouterr().out
+    assert "graphirl" in out and "consumes=boxes" in out
+    assert main(["list", "protocols"]) == 0
+    assert "quickstart" in capsys.readouterr().out
+
+
+def test_demos_prints_key_and_success_rate(tmp_path, capsys):
+    assert main(["demos", "toy/reach", "--n", "4", "--seed", "1", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "key " in out and "success rate 1.000" in out
+    key = out.split()[1]
+    assert main(["demos", "toy/reach", "--n", "4", "--seed", "1", "--out", str(tmp_path)]) == 0
+    assert capsys.readouterr().out.split()[1] == key
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["fit", "xirll", "toy/reach"], "unknown method 'xirll'; known: env_reward, graphirl"),
+    (["demos", "toy/rech"], "unknown task 'toy/rech'"),
+    (["demos", "toy/reach", "--demonstrator", "human"], "unknown demonstrator of toy/reach 'human'; known: scripted"),
+    (["run", "quikstart"], "did you mean 'quickstart'"),
+])
+def test_bad_input_is_a_clear_error_and_nonzero_exit(argv, message, capsys, tmp_path):
+    assert main([*argv, "--out", str(tmp_path)]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_run_then_report(tmp_path, capsys):
+    proto = write(tmp_path, TOY)
+    out = tmp_path / "results"
+    assert main(["run", str(proto), "--profile", "smoke", "--serial", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "[run 4/4]" in err and "ETA" in err
+    assert main(["report", str(proto), "--profile", "smoke", "--out", str(out)]) == 0
+    folder = out / "toy" / "smoke"
+    for name in ("report.md", "success_vs_steps.png", "success_vs_steps.pdf", "reward_curves.png",
+                 "reward_curves.pdf", "results.parquet"):
+        assert (folder / name).stat().st_size > 0, name
+    df = pd.read_parquet(folder / "results.parquet")
+    assert set(df.method) == {"env_reward", "graphirl"} and df.seed.nunique() == 2
+    report = (folder / "report.md").read_text()
+    assert "profile `smoke`" in report and "| graphirl | 2 | 300 |" in report
+    assert "Kendall" in report and "Deviations" in report
