@@ -19,7 +19,7 @@ registry: Registry[type[Task]] = Registry("task")
 registry.register("xarm/reach", "tasks.xarm.reach:ReachTask")
 
 _GYM_IDS = {
-    "irlbench/XArmReach-v0": ("xarm/reach", "tasks.xarm.reach:make_reach_env"),
+    "irlbench/XArmReach-v0": ("xarm/reach", "tasks.xarm.reach:ReachEnv", {"max_episode_steps": 50}),
 }
 
 
@@ -39,9 +39,10 @@ def register_gym_envs() -> None:
     """Register every task env with gymnasium under the ``irlbench/`` namespace (idempotent)."""
     import gymnasium as gym
 
-    for gym_id, (_, entry) in _GYM_IDS.items():
+    for gym_id, (_, entry, *extra) in _GYM_IDS.items():
+        # An optional third item holds more gym.register arguments (e.g. max_episode_steps).
         if gym_id not in gym.registry:
-            gym.register(id=gym_id, entry_point=entry)
+            gym.register(id=gym_id, entry_point=entry, **(extra[0] if extra else {}))
 
 
 __all__ = [

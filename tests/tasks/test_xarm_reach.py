@@ -1,0 +1,374 @@
+"""xArm Reach: env contract, physics of the mocap arm, boxes, rendering, expert and demonstrators."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import (also in conftest.py)
+
+import json
+import re
+import warnings
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import tasks
+from tasks import ShapeError, UnknownNameError, get_task
+from tasks.demos import DemoRequest, Trajectory, collect_demos
+from tasks.xarm import reach as R
+from tasks.xarm.camera import camera_matrix
+from tasks.xarm.hand import HandScene
+from tasks.xarm.kinematics import ArmIK
+from tasks.xarm.scene import GRASP_OFFSET, SceneOptions, SceneStyle, build_scene_xml
+
+SPEC = "xarm/reach"
+INFO_KEYS = {"success", "is_success", "score", "env_reward", "boxes", "distance"}
+
+
+@pytest.fixture(scope="module")
+def task() -> R.ReachTask:
+    return get_task(SPEC)
+
+
+@pytest.fixture()
+def env() -> R.ReachEnv:
+    e = R.ReachEnv()
+    yield e
+    e.close()
+
+
+def _check_info(info: dict, frames: tuple[int, ...] | None = None) -> None:
+    assert INFO_KEYS | ({"frames"} if frames else set()) == set(info)
+    assert type(info["success"]) is bool and info["is_success"] is info["success"]
+    assert info["score"] == (1.0 if info["success"] else 0.0) and isinstance(info["score"], float)
+    assert isinstance(info["env_reward"], float)
+    assert info["boxes"].dtype == np.float32 and info["boxes"].shape == (2, 4)
+    assert np.all(info["boxes"][:, 2:] > info["boxes"][:, :2])
+    if frames:
+        assert info["frames"].dtype == np.uint8 and info["frames"].shape == frames
+
+
+# --- gymnasium API ----------------------------------------------------------------------------
+
+
+def test_check_env_and_render_mode():
+    tasks.register_gym_envs()
+    # Through gym.make, so the env has a spec and check_env can try each render mode.
+    env = gym.make("irlbench/XArmReach-v0", render_mode="rgb_array", image_size=32).unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # Box(-inf, inf) is the documented observation space (as gymnasium's own MuJoCo envs).
+        warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value is.*")
+        check_env(env)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (32, 32, 3) and frame.dtype == np.uint8
+    env.close()
+
+
+def test_gym_registration_and_time_limit(task):
+    tasks.register_gym_envs()
+    assert task.gym_id(task.resolve(SPEC)) == "irlbench/XArmReach-v0"
+    made = gym.make("irlbench/XArmReach-v0")
+    assert made.spec.max_episode_steps == 50 and isinstance(made.unwrapped, R.ReachEnv)
+    env = task.make_env(task.resolve(SPEC))
+    assert isinstance(env, gym.wrappers.TimeLimit) and env._max_episode_steps == 50
+    for e in (made, env):
+        e.reset(seed=0)
+        for t in range(1, 51):
+            _, _, terminated, truncated, _ = e.step(np.zeros(2, np.float32))
+            assert not terminated and truncated == (t == 50)
+        e.close()
+
+
+def test_documented_spaces_match(env):
+    doc = R.ReachEnv.__doc__
+    assert "``Box(-1, 1, (2,), float32)``" in doc and "``Box(-inf, inf, (8,), float32)``" in doc
+    assert env.action_space == gym.spaces.Box(-1, 1, (2,), np.float32)
+    assert env.observation_space == gym.spaces.Box(-np.inf, np.inf, (8,), np.float32)
+    obs_section = doc.split("## Observation Space")[1].split("## Rewards")[0]
+    rows = re.findall(r"^\s*\| (\d+) \|", obs_section, flags=re.M)
+    assert [int(r) for r in rows] == list(range(8))
+    act_section = doc.split("## Action Space")[1].split("## Observation Space")[0]
+    assert [int(r) for r in re.findall(r"^\s*\| (\d+) \|", act_section, flags=re.M)] == [0, 1]
+    for section in ("Description", "Action Space", "Observation Space", "Rewards", "Success and Score",
+                    "Starting State", "Episode End", "Arguments", "Version History"):
+        assert f"## {section}" in doc
+
+
+def test_task_attributes(task):
+    assert task.name == "xarm/reach" and task.embodiments == ("xarm",) and task.variants == ("standard",)
+    assert task.demonstrators == ("hand", "xarm") and task.views == ("third_person", "first_person")
+    assert task.objects == ("effector", "goal") and task.full_demo_count == 256 and task.episode_steps == 50
+    with pytest.raises(UnknownNameError, match="unknown demonstrator of xarm/reach 'robot'"):
+        task.record_demo(task.resolve(SPEC), "robot", 0)
+    with pytest.raises(UnknownNameError, match="camera view"):
+        task.make_env(task.resolve(SPEC), frame_views=("top",))
+
+
+def test_info_contract_every_step():
+    env = R.ReachEnv(frame_views=("third_person", "first_person"), image_size=24)
+    obs, info = env.reset(seed=3)
+    _check_info(info, (2, 24, 24, 3))
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        obs, reward, _, _, info = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+        _check_info(info, (2, 24, 24, 3))
+        assert obs.dtype == np.float32 and obs.shape == (8,) and info["env_reward"] == reward
+    env.close()
+    plain = R.ReachEnv()
+    _, info = plain.reset(seed=3)
+    _check_info(info)
+    _check_info(plain.step(np.zeros(2))[-1])
+
+
+# --- task mechanics ---------------------------------------------------------------------------
+
+
+def _step_zero(env: R.ReachEnv) -> tuple[np.ndarray, dict]:
+    obs, _, _, _, info = env.step(np.zeros(2, np.float32))
+    return obs, info
+
+
+def test_success_threshold_and_latch(env):
+    env.reset(seed=0)
+    _step_zero(env)  # settle
+    p = env.effector_pos[:2]
+    env.set_goal(p + [0.051, 0.0])
+    obs, info = _step_zero(env)
+    assert obs[6] == pytest.approx(0.051, abs=3e-4) and not info["success"] and info["score"] == 0.0
+    env.set_goal(p + [0.0, 0.049])
+    obs, info = _step_zero(env)
+    assert obs[6] == pytest.approx(0.049, abs=3e-4) and info["success"] and info["score"] == 1.0
+    env.set_goal(p + [0.2, 0.1])  # far again: still latched
+    obs, info = _step_zero(env)
+    assert obs[6] > 0.2 and info["success"] and info["is_success"]
+    _, info = env.reset(seed=1)
+    assert not info["success"]
+
+
+def test_reward_formula_and_observation(env):
+    obs, _ = env.reset(seed=0, options={"start_xy": (1.30, 0.25), "goal_xy": (1.55, 0.35)})
+    assert obs[4:6] == pytest.approx([1.55, 0.35]) and obs[0:2] == pytest.approx([1.30, 0.25], abs=1e-3)
+    a = np.array([0.6, -0.8], np.float32)
+    obs, reward, _, _, info = env.step(a)
+    g, e = env.goal_pos[:2], env.effector_pos[:2]
+    d = float(np.linalg.norm(np.round(g, 4) - np.round(e, 4)))
+    assert info["distance"] == pytest.approx(d, abs=1e-12) and obs[6] == pytest.approx(d, abs=1e-6)
+    assert reward == round(-3 * d - 0.5 * float(np.sum(a.astype(np.float64) ** 2)), 4)
+    assert obs[0:2] == pytest.approx(e, abs=1e-6)
+    # velocity x dt: the tool still moves along the commanded direction as it catches up with the mocap
+    assert obs[2] > 0 > obs[3] and obs[2] / obs[3] == pytest.approx(-0.75, abs=0.1)
+    assert np.linalg.norm(obs[2:4]) < 0.05
+    assert abs(obs[7]) < 0.01  # the gripper stays open
+
+
+def test_workspace_clamp(env):
+    env.reset(seed=0, options={"start_xy": (1.30, 0.30)})
+    x0 = env.mocap_pos
+    env.step(np.array([-1.0, 0.0]))  # below x_min: -x is blocked
+    assert env.mocap_pos == pytest.approx(x0)
+    env.step(np.array([1.0, 0.5]))  # +x (back towards the workspace) and y inside both act
+    assert env.mocap_pos[:2] == pytest.approx(x0[:2] + [0.05, 0.025])
+    env.reset(seed=0, options={"start_xy": (1.30, 0.46)})
+    y0 = env.mocap_pos
+    env.step(np.array([0.0, 1.0]))  # above y_max: +y blocked
+    assert env.mocap_pos == pytest.approx(y0)
+    env.step(np.array([0.0, -1.0]))
+    assert env.mocap_pos[1] == pytest.approx(0.41)
+    # the last step from inside may overshoot (the reference tests the position, not the target)
+    env.reset(seed=0, options={"start_xy": (1.30, 0.44)})
+    env.step(np.array([0.0, 1.0]))
+    env.step(np.array([0.0, 1.0]))
+    assert env.mocap_pos[1] == pytest.approx(0.49) and env.mocap_pos[2] == pytest.approx(R.MOCAP_Z)
+
+
+def test_action_validation(env):
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step(np.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step([0.0, np.inf])
+    with pytest.raises(ShapeError, match=r"shape \(2,\).*got shape \(3,\)"):
+        env.step(np.zeros(3))
+    a, b = R.ReachEnv(), R.ReachEnv()
+    a.reset(seed=5, options={"start_xy": (1.45, 0.3)})
+    b.reset(seed=5, options={"start_xy": (1.45, 0.3)})
+    oa, ra, *_ = a.step(np.array([5.0, -3.0]))  # clipped to (1, -1)
+    ob, rb, *_ = b.step(np.array([1.0, -1.0]))
+    np.testing.assert_array_equal(oa, ob)
+    assert ra == rb
+
+
+def test_seeded_rollouts_are_deterministic():
+    def rollout(seed: int) -> list:
+        env = R.ReachEnv()
+        obs, info = env.reset(seed=seed)
+        out = [obs, info["boxes"]]
+        rng = np.random.default_rng(1)
+        for _ in range(15):
+            obs, r, *_rest, info = env.step(rng.uniform(-1, 1, 2))
+            out += [obs, np.float64(r), info["boxes"]]
+        return out
+
+    for x, y in zip(rollout(7), rollout(7)):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(rollout(8)[0], rollout(7)[0])
+
+
+def test_workspace_reachable_with_gripper_down():
+    model = mujoco.MjModel.from_xml_string(build_scene_xml())
+    data = mujoco.MjData(model)
+    ik = ArmIK(model)
+    down = np.array([0.0, 0.0, -1.0])
+    for x in np.linspace(1.2, 1.7, 6):
+        for y in np.linspace(0.1, 0.5, 5):
+            err = ik.solve(data, np.array([x, y, R.MOCAP_Z]), iters=300)
+            assert err < 1e-3, (x, y, err)
+            z_axis = data.body("gripper").xmat.reshape(3, 3)[:, 2]
+            assert z_axis @ down > 0.999
+            tcp = data.site("grasp").xpos
+            assert tcp == pytest.approx([x, y, R.MOCAP_Z - GRASP_OFFSET], abs=1.5e-3)
+
+
+def test_arm_tracks_the_mocap(env):
+    env.reset(seed=0, options={"start_xy": (1.25, 0.3)})
+    for _ in range(12):
+        env.step(np.array([1.0, -0.4]))  # full speed
+        assert np.linalg.norm(env.effector_pos[:2] - env.mocap_pos[:2]) < 0.012
+    for _ in range(5):
+        env.step(np.zeros(2))
+    assert np.linalg.norm(env.effector_pos[:2] - env.mocap_pos[:2]) < 1e-3
+
+
+# --- boxes and rendering ----------------------------------------------------------------------
+
+
+def test_effector_box_matches_projected_grasp(env):
+    rng = np.random.default_rng(0)
+    env.reset(seed=2)
+    for _ in range(10):
+        env.step(rng.uniform(-1, 1, 2))
+        box = env.boxes()[0]
+        P = camera_matrix(env.model, env.data, "third_person")
+        h = P @ np.append(env.effector_pos, 1.0)
+        pixel = h[:2] / h[2]
+        centre = (box[:2] + box[2:]) / 2
+        assert np.all(box >= 0) and np.all(box <= 1)
+        assert centre == pytest.approx(pixel, abs=3e-3)  # perspective shifts the cube's box centre a little
+        assert 0.02 < box[2] - box[0] < 0.2
+
+
+def test_hand_and_robot_boxes_agree(env):
+    env.reset(seed=4)
+    for _ in range(3):
+        env.step(np.array([1.0, 0.3]))
+    scene = HandScene()
+    scene.set_pose(env.effector_pos, env.goal_pos)
+    np.testing.assert_allclose(scene.boxes(), env.boxes(), atol=1e-5)
+    assert scene.palm == pytest.approx(env.effector_pos)
+
+
+def test_renders_are_top_down_and_boxes_cover_the_goal(env):
+    env.reset(seed=0, options={"goal_xy": (1.62, 0.18)})
+    frames = env.render_views(("third_person", "first_person"), 96)
+    assert frames.shape == (2, 96, 96, 3) and frames.dtype == np.uint8
+    assert all(f.std() > 5 for f in frames)
+    img = frames[0].astype(int)
+    red = (img[..., 0] > 150) & (img[..., 1] < 60) & (img[..., 2] < 60)
+    assert red.sum() > 10
+    rows, cols = np.nonzero(red)
+    x1, y1, x2, y2 = env.boxes()[1] * 96
+    # the red marker's pixels lie inside the projected goal box (rows counted from the top)
+    assert x1 - 1 <= cols.min() and cols.max() <= x2 + 1 and y1 - 1 <= rows.min() and rows.max() <= y2 + 1
+    assert (cols.mean() + 0.5) / 96 == pytest.approx((x1 + x2) / 192, abs=0.02)
+    assert (rows.mean() + 0.5) / 96 == pytest.approx((y1 + y2) / 192, abs=0.02)
+
+
+def test_scene_settings():
+    model = mujoco.MjModel.from_xml_string(build_scene_xml())
+    assert model.opt.timestep == 0.002 and model.vis.quality.shadowsize == 0 and model.vis.quality.offsamples == 0
+    assert model.geom("table_top").size == pytest.approx([0.3, 0.6, 0.04375])
+    assert model.body("table").pos == pytest.approx([1.555, 0.3, 0.53625])
+    assert model.cam("third_person").fovy == pytest.approx(50) and model.cam("first_person").fovy == pytest.approx(25)
+    assert model.body_gravcomp[model.body("link4").id] == 1
+    assert model.dof_damping[model.joint("joint1").dofadr[0]] == 10 and model.dof_armature[0] == pytest.approx(0.1)
+    assert model.geom("goal_marker").size[0] == pytest.approx(0.0475)
+    for shape in ("cylinder", "box", "dome"):
+        hand = mujoco.MjModel.from_xml_string(build_scene_xml(SceneOptions(agent="hand", style=SceneStyle(shape))))
+        assert hand.nq == 0 and "link1" not in [hand.body(i).name for i in range(hand.nbody)]
+    with pytest.raises(ValueError, match="unknown goal shape 'cone'"):
+        SceneStyle(goal_shape="cone")
+
+
+# --- expert and demonstrators -----------------------------------------------------------------
+
+
+def test_expert_success_rate(task):
+    env = task.make_env(task.resolve(SPEC))
+    expert = task.expert(task.resolve(SPEC))
+    wins = 0
+    for seed in range(40):
+        obs, _ = env.reset(seed=seed)
+        expert.reset(env)
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(expert.act(obs))
+            done = terminated or truncated
+        wins += info["success"]
+    assert wins / 40 >= 0.95
+
+
+@pytest.mark.parametrize("demonstrator", ["hand", "xarm"])
+def test_demonstrator_success_and_lengths(task, demonstrator):
+    spec = task.resolve(SPEC)
+    n = 40 if demonstrator == "hand" else 20
+    trajs = [task.record_demo(spec, demonstrator, seed) for seed in range(n)]
+    assert sum(t.success for t in trajs) / n >= 0.95
+    lengths = np.array([len(t) for t in trajs])
+    assert lengths.min() >= 45 and lengths.max() <= 230
+    assert 3.0 < lengths.mean() * 0.04 < 6.0
+    for t in trajs:
+        T = len(t)
+        assert t.frames.shape == (T, 0, 84, 84, 3) and t.boxes.shape == (T, 2, 4) and t.states.shape == (T, 8)
+        assert t.actions.shape == (T - 1, 2) and t.env_rewards.shape == (T - 1,) and t.scores.shape == (T,)
+        assert t.actions.dtype == np.float32 and np.all(np.abs(t.actions) <= 1)
+        assert t.spec == "xarm/reach:xarm:standard" and t.demonstrator == demonstrator
+        assert np.all(np.diff(t.scores) >= 0) and t.scores[-1] == float(t.success)
+        assert t.meta["duration_s"] == pytest.approx(T * 0.04)
+        json.dumps(t.meta)
+        # env rewards follow the env's formula on the stored states and actions
+        d, a = t.states[1:, 6].astype(np.float64), t.actions.astype(np.float64)
+        expect = np.round(-3 * d - 0.5 * np.sum(a**2, axis=1), 4)
+        np.testing.assert_allclose(t.env_rewards, expect, atol=2e-4)
+    if demonstrator == "hand":
+        markers = {t.meta["goal_marker"] for t in trajs}
+        assert len(markers) >= 10 and len({t.meta["goal_shape"] for t in trajs}) == 3
+        assert len({tuple(t.meta["skin_rgb"]) for t in trajs}) > 10
+
+
+@pytest.mark.parametrize("demonstrator", ["hand", "xarm"])
+def test_demos_are_deterministic_with_frames(task, demonstrator):
+    spec = task.resolve(SPEC)
+    views = ("third_person", "first_person")
+    a = task.record_demo(spec, demonstrator, 11, views=views, image_size=32)
+    b = get_task(SPEC).record_demo(spec, demonstrator, 11, views=views, image_size=32)
+    assert a.content_hash() == b.content_hash()
+    assert a.frames.shape == (len(a), 2, 32, 32, 3) and a.frames.std() > 5
+    assert not np.array_equal(a.frames[0], a.frames[-1])  # the effector moved
+    c = task.record_demo(spec, demonstrator, 12, views=views, image_size=32)
+    assert c.content_hash() != a.content_hash()
+    plain = task.record_demo(spec, demonstrator, 11)
+    np.testing.assert_array_equal(plain.boxes, a.boxes)
+    np.testing.assert_array_equal(plain.states, a.states)
+
+
+def test_collect_demos_round_trip(tmp_path):
+    demos = collect_demos(DemoRequest(spec=SPEC, n=3, seed=0, demonstrator="hand"))
+    back = type(demos).load(demos.save(tmp_path / "d"))
+    assert back.key == demos.key and all(isinstance(t, Trajectory) for t in back)
+    assert back[0].meta == demos[0].meta
