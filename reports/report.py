@@ -52,7 +52,8 @@ def success_curve_figure(curves: pd.DataFrame, folder: Path, profile: str, metri
         ax.set(title=task, xlabel="env steps", ylabel=f"{metric} rate", ylim=(-0.03, 1.03))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"{metric} vs env steps — profile {profile}; mean over seeds, 95% bootstrap band", fontsize=10)
+    fig.suptitle(f"{metric} vs env steps — profile {profile}; mean over seeds, 95% bootstrap band", fontsize=10,
+                 y=1.03)
     return _save(fig, folder, f"{metric}_vs_steps")
 
 
@@ -66,7 +67,7 @@ def reward_curve_figure(models: dict, spec: str, folder: Path) -> list[Path]:
         ax.set(title=ep.label, xlabel="step", ylabel="learned reward")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"learned reward along episodes of {spec}", fontsize=10)
+    fig.suptitle(f"learned reward along episodes of {spec}", fontsize=10, y=1.03)
     return _save(fig, folder, "reward_curves")
 
 

@@ -58,8 +58,12 @@ def rollout(spec: str, policy, seed: int, views: tuple[str, ...] = (), image_siz
 
 
 def example_episodes(spec: str, seed: int = 1000, views: tuple[str, ...] = (), image_size: int = 84,
-                     slow_factor: float = 0.2) -> list[Episode]:
-    """Two successful expert episodes and one failed (slowed-expert) episode."""
+                     slow_factors: tuple[float, ...] = (0.2, 0.1, 0.05)) -> list[Episode]:
+    """Two successful expert episodes and one failed (slowed-expert) episode.
+
+    The failure is the expert slowed down until it runs out of time before reaching the goal
+    (the first factor of ``slow_factors`` that fails on some seed).
+    """
     task = get_task(spec)
     tspec = task.resolve(spec)
     out: list[Episode] = []
@@ -70,12 +74,12 @@ def example_episodes(spec: str, seed: int = 1000, views: tuple[str, ...] = (), i
             ep.label = f"success {sum(e.success for e in out) + 1} (expert, seed {s})"
             out.append(ep)
         s += 1
-    for s in range(seed, seed + 50):
-        ep = rollout(spec, _SlowedPolicy(task.expert(tspec), slow_factor), s, views, image_size)
-        if not ep.success:
-            ep.label = f"failure (expert slowed ×{slow_factor}, seed {s})"
-            out.append(ep)
-            break
+    for factor in slow_factors:
+        for s in range(seed, seed + 10):
+            ep = rollout(spec, _SlowedPolicy(task.expert(tspec), factor), s, views, image_size)
+            if not ep.success:
+                ep.label = f"failure (expert slowed ×{factor}, seed {s})"
+                return [*out, ep]
     return out
 
 

@@ -1,0 +1,28 @@
+import numpy as np
+
+from methods.registry import get_learner
+from reports.reward_curves import example_episodes, kendall_tau_on_demos
+from tasks.demos import DemoRequest, collect_demos
+
+
+def test_example_episodes_two_successes_and_one_failure():
+    eps = example_episodes("toy/reach")
+    assert [e.success for e in eps] == [True, True, False]
+    assert "failure" in eps[-1].label and all(len(e.batch) == 25 for e in eps)
+
+
+def test_kendall_tau_separates_a_trained_reward_from_a_shuffled_one():
+    demos = collect_demos(DemoRequest(spec="toy/reach", n=12, seed=0))
+    learner = get_learner("graphirl")
+    cfg = learner.make_config({"iterations": 150, "learning_rate": 1e-3, "weight_decay": 0.0, "embedding_size": 16,
+                               "num_frames": 12, "augment": False})
+    model = learner.fit(demos, cfg)
+    tau = kendall_tau_on_demos(model, "toy/reach", "scripted", n=6)
+    assert tau["tau_mean"] > 0.7 and tau["n"] == 6
+
+    class Reversed:
+        def rewards(self, batch):
+            return -model.rewards(batch)
+
+    assert kendall_tau_on_demos(Reversed(), "toy/reach", "scripted", n=6)["tau_mean"] < -0.7
+    assert np.isfinite(tau["tau_min"])
