@@ -93,6 +93,7 @@ def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | No
     """One run, start to finish: reward model (cached), SAC on it, evaluation curve."""
     import torch
 
+    from methods.registry import get_learner
     from protocols.rl import train_sac
     from tasks import get_task
 
@@ -102,7 +103,9 @@ def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | No
     t_fit = time.perf_counter() - t0
     task = get_task(spec.task)
     tspec = task.resolve(spec.task)
-    views = spec.demos.views if (spec.demos and "frames" in getattr(model, "consumes", ())) else ()
+    # Render only what the reward model reads: the demos' views at the demos' size, or nothing.
+    consumes = get_learner(spec.method).consumes
+    views = spec.demos.views if (spec.demos and "frames" in consumes) else ()
     size = spec.demos.image_size if spec.demos else 84
 
     def make_env():
