@@ -56,9 +56,10 @@ def cmd_demos(args) -> int:
                             progress=lambda i, n: print(f"\r  {i}/{n} demos", end="", file=sys.stderr))
     print(file=sys.stderr)
     lengths = [len(t) for t in demos]
+    mean_len = sum(lengths) / len(lengths)
     print(f"key {demos.key}  recipe {req.recipe()}  n={len(demos)}  success rate {demos.success_rate:.3f} "
-          f"({len(demos)}/{demos.attempts} attempts)  length min/mean/max {min(lengths)}/{sum(lengths) / len(lengths):.1f}"
-          f"/{max(lengths)}  at {args.out / 'cache' / 'demos' / req.recipe()}")
+          f"({len(demos)}/{demos.attempts} attempts)  length min/mean/max {min(lengths)}/{mean_len:.1f}/{max(lengths)}"
+          f"  at {args.out / 'cache' / 'demos' / req.recipe()}")
     return 0
 
 

@@ -86,7 +86,7 @@ class RewardModel(ABC):
         """Everything learned, as a flat dict of tensors (what ``save`` writes)."""
         return {}
 
-    def load_tensors(self, tensors: dict[str, torch.Tensor]) -> None:
+    def load_tensors(self, tensors: dict[str, torch.Tensor]) -> None:  # noqa: B027 - nothing to load by default
         """Inverse of :meth:`tensors`."""
 
     # --- persistence ---------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from protocols.spec import DemoSelection, RLConfig, RunSpec, content_hash
+from tasks.base import TaskSpec
 from tasks.errors import ConfigError, UnknownNameError
 
 PROTOCOL_DIR = Path(__file__).parent / "files"
@@ -205,10 +206,9 @@ def load_protocol(name_or_path: str | Path) -> Protocol:
     tasks = r.strings("tasks")
     methods = r.strings("methods")
     for t in tasks:
-        from tasks.base import TaskSpec
-
-        if TaskSpec.parse(t).task not in task_registry:
-            raise ConfigError(f"{path}: field 'tasks': {UnknownNameError('task', TaskSpec.parse(t).task, task_registry.names())}")
+        family = TaskSpec.parse(t).task
+        if family not in task_registry:
+            raise ConfigError(f"{path}: field 'tasks': {UnknownNameError('task', family, task_registry.names())}")
     for m in methods:
         if m not in method_names():
             raise ConfigError(f"{path}: field 'methods': {UnknownNameError('method', m, method_names())}")

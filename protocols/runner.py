@@ -145,7 +145,7 @@ class Executor(ABC):
     @abstractmethod
     def map(self, kind: str, items: list, cache: Path) -> Iterator[tuple[Any, Any, str | None]]: ...
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - most executors hold nothing
         pass
 
 

@@ -98,9 +98,10 @@ class ToyReachTask(Task):
             frames.append(info["frames"])
         for _ in range(self.episode_steps):
             a = expert.act(obs)
-            obs, r, *_ , info = env.step(a)
-            boxes.append(info["boxes"]); states.append(obs); actions.append(a); rewards.append(r)
-            scores.append(info["score"])
+            obs, r, *_, info = env.step(a)
+            for seq, value in ((boxes, info["boxes"]), (states, obs), (actions, a), (rewards, r),
+                               (scores, info["score"])):
+                seq.append(value)
             if views:
                 frames.append(info["frames"])
             if info["success"]:

@@ -53,7 +53,8 @@ def test_builtin_protocols_load_and_expand():
 def test_expand_grid(tmp_path):
     proto = load_protocol(write(tmp_path, TOY))
     runs = proto.expand("smoke")
-    assert [(r.method, r.seed) for r in runs] == [("env_reward", 0), ("env_reward", 1), ("graphirl", 0), ("graphirl", 1)]
+    assert [(r.method, r.seed) for r in runs] == [("env_reward", 0), ("env_reward", 1),
+                                                  ("graphirl", 0), ("graphirl", 1)]
     env_runs, g_runs = runs[:2], runs[2:]
     assert all(r.demos is None for r in env_runs)
     assert g_runs[0].demos.n == 6 and g_runs[0].demos.demonstrator == "scripted"

@@ -66,7 +66,8 @@ def test_results_of_another_protocol_version_are_not_mixed(tmp_path):
     run_protocol(load_protocol(write(tmp_path, TOY.replace("seeds = 2", "seeds = 1"))), "smoke", out,
                  SerialExecutor())
     before = sorted(p.read_bytes() for p in (out / "toy" / "smoke" / "runs").glob("*.json"))
-    changed = load_protocol(write(tmp_path, TOY.replace("version = 1", "version = 2").replace("seeds = 2", "seeds = 1")))
+    one_seed = TOY.replace("seeds = 2", "seeds = 1")
+    changed = load_protocol(write(tmp_path, one_seed.replace("version = 1", "version = 2")))
     with pytest.raises(ProtocolMismatchError, match=r"holds 2 runs of protocol 'toy' version 1.*--allow-mixed"):
         run_protocol(changed, "smoke", out, SerialExecutor())
     assert sorted(p.read_bytes() for p in (out / "toy" / "smoke" / "runs").glob("*.json")) == before
