@@ -18,8 +18,9 @@ from tasks.errors import ConfigError, UnknownNameError
 
 PROTOCOL_DIR = Path(__file__).parent / "files"
 PROFILES = ("smoke", "small", "paper")
-DEMO_SOURCES = ("same",)
-"""Where a run's demos come from. ``same``: demos of the RL task spec itself."""
+DEMO_SOURCES = ("same", "other-embodiments")
+"""Where a run's demos come from. ``same``: the RL task spec itself; ``other-embodiments``: every
+embodiment of the task but the RL one (the cross-embodiment protocols, spec §5.6)."""
 REWARD_SEEDS = ("shared", "per_seed")
 
 
@@ -34,6 +35,9 @@ class Profile:
     demos: int | str
     rl: RLConfig
     fit: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Per-method config overrides that are budgets (iterations, image size)."""
+    task_rl: dict[str, RLConfig] = field(default_factory=dict)
+    """Per-task RL budgets (the paper trains each task for its own number of steps)."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +56,12 @@ class Protocol:
     profiles: dict[str, Profile]
     path: str
     deviations: tuple[str, ...] = ()
+    demo_variant: str = ""
+    """Environment variant the demos come from ("" = the RL spec's own: same-environment)."""
+    demo_fractions: tuple[float, ...] = (1.0,)
+    """Demo-count ablation: fractions of the profile's demo count, each a separate grid cell."""
+    method_config: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Per-method config that is part of the protocol's meaning (all profiles)."""
 
     def profile(self, name: str) -> Profile:
         if name not in self.profiles:
@@ -63,7 +73,20 @@ class Protocol:
         return content_hash({"name": self.name, "version": self.version, "tasks": self.tasks,
                              "methods": self.methods, "demonstrator": self.demonstrator,
                              "source": self.demo_source, "views": self.demo_views, "seed": self.demo_seed,
-                             "reward_seeds": self.reward_seeds})
+                             "reward_seeds": self.reward_seeds, "variant": self.demo_variant,
+                             "fractions": self.demo_fractions, "method_config": self.method_config})
+
+    def demo_specs(self, task, spec: TaskSpec) -> tuple[str, ...]:
+        """The task specs a run on ``spec`` learns its reward from."""
+        variant = self.demo_variant or spec.variant
+        if self.demo_source == "same":
+            embodiments: tuple[str, ...] = (spec.embodiment,)
+        else:
+            embodiments = tuple(e for e in task.embodiments if e != spec.embodiment)
+            if not embodiments:
+                raise ConfigError(f"{self.path}: demos.source = 'other-embodiments' but {spec.task} has only "
+                                  f"the embodiment {spec.embodiment!r}")
+        return tuple(str(task.resolve(TaskSpec(spec.task, e, variant))) for e in embodiments)
 
     def expand(self, profile: str) -> list[RunSpec]:
         """The grid of runs for ``profile``, in a fixed order."""
@@ -75,30 +98,34 @@ class Protocol:
         for task_name in self.tasks:
             task = get_task(task_name)
             spec = task.resolve(task_name)
+            rl = prof.task_rl.get(task_name, prof.rl)
             for method in self.methods:
                 learner = get_learner(method)
-                overrides = prof.fit.get(method, {})
+                overrides = {**self.method_config.get(method, {}), **prof.fit.get(method, {})}
                 try:
                     learner.make_config(overrides)
                 except ConfigError as e:
-                    raise ConfigError(f"{self.path}: profiles.{profile}.fit.{method}: {e}") from e
+                    raise ConfigError(f"{self.path}: method_config.{method} / profiles.{profile}.fit.{method}: "
+                                      f"{e}") from e
                 missing = set(learner.consumes) - set(task.inputs)
                 if missing:
                     raise ConfigError(f"{self.path}: method {method!r} consumes {sorted(missing)}, "
                                       f"which task {task_name} does not provide")
                 if "frames" in learner.consumes and not self.demo_views:
                     raise ConfigError(f"{self.path}: method {method!r} learns from frames; set demos.views")
-                demos = None
+                selections: list[DemoSelection | None] = [None]
                 if learner.consumes:
-                    n = task.full_demo_count if prof.demos == "full" else int(prof.demos)
-                    demos = DemoSelection(specs=(str(spec),), demonstrator=task.check_demonstrator(self.demonstrator),
-                                          n=n, seed=self.demo_seed, views=self.demo_views,
-                                          image_size=self.demo_image_size)
-                for seed in range(prof.seeds):
-                    runs.append(RunSpec(
-                        protocol=self.name, task=str(spec), method=method, seed=seed, rl=prof.rl, demos=demos,
-                        method_config=tuple(sorted(overrides.items())),
-                        fit_seed=0 if self.reward_seeds == "shared" else seed, profile=profile))
+                    pool = task.full_demo_count if prof.demos == "full" else int(prof.demos)
+                    selections = [DemoSelection(
+                        specs=self.demo_specs(task, spec), demonstrator=task.check_demonstrator(self.demonstrator),
+                        n=max(1, round(f * pool)), seed=self.demo_seed, views=self.demo_views,
+                        image_size=self.demo_image_size, pool=pool) for f in self.demo_fractions]
+                for demos in selections:
+                    for seed in range(prof.seeds):
+                        runs.append(RunSpec(
+                            protocol=self.name, task=str(spec), method=method, seed=seed, rl=rl, demos=demos,
+                            method_config=tuple(sorted(overrides.items())),
+                            fit_seed=0 if self.reward_seeds == "shared" else seed, profile=profile))
         return runs
 
 
@@ -162,23 +189,36 @@ def _read_profile(name: str, r: _Reader) -> Profile:
         raise ConfigError(f"{r._where('demos')} must be a positive integer or 'full', got {demos!r}")
     if isinstance(demos, int) and demos <= 0:
         raise ConfigError(f"{r._where('demos')} must be positive, got {demos}")
-    rl_r = r.sub("rl", required=True)
+    rl = _read_rl(r.sub("rl", required=True))
+    task_rl_r = r.sub("task_rl")
+    task_rl = {task: _read_rl(task_rl_r.sub(task, required=True), base=rl) for task in task_rl_r.table}
+    task_rl_r.done()
+    fit = _tables(r, "fit")
+    r.done()
+    return Profile(name=name, seeds=seeds, demos=demos, rl=rl, fit=fit, task_rl=task_rl)
+
+
+def _read_rl(r: _Reader, base: RLConfig | None = None) -> RLConfig:
+    """An RLConfig from a table; with ``base``, the table overrides base's fields (all optional)."""
     kw: dict[str, Any] = {}
     for f in fields(RLConfig):
-        default = ... if f.default is f.default_factory else f.default  # type: ignore[comparison-overlap]
+        default = getattr(base, f.name) if base else (... if f.default is f.default_factory else f.default)  # type: ignore[comparison-overlap]
         kind = {"int": int, "float": float, "tuple[int, ...]": list}[str(f.type)]
-        value = rl_r.get(f.name, kind, default, positive=kind in (int, float) and f.name != "eval_seed_offset")
+        value = r.get(f.name, kind, default, positive=kind in (int, float) and f.name != "eval_seed_offset")
         kw[f.name] = tuple(value) if isinstance(value, list) else value
-    rl_r.done()
-    if kw["eval_every"] > kw["total_steps"]:
-        raise ConfigError(f"{r.path}: profiles.{name}.rl.eval_every ({kw['eval_every']}) exceeds "
-                          f"total_steps ({kw['total_steps']})")
-    fit = r.get("fit", dict, {})
-    for method, table in fit.items():
-        if not isinstance(table, dict):
-            raise ConfigError(f"{r._where('fit.' + method)} must be a table of config overrides")
     r.done()
-    return Profile(name=name, seeds=seeds, demos=demos, rl=RLConfig(**kw), fit=fit)
+    if kw["eval_every"] > kw["total_steps"]:
+        raise ConfigError(f"{r.path}: {r.prefix}eval_every ({kw['eval_every']}) exceeds total_steps "
+                          f"({kw['total_steps']})")
+    return RLConfig(**kw)
+
+
+def _tables(r: _Reader, key: str) -> dict[str, dict[str, Any]]:
+    tables = r.get(key, dict, {})
+    for method, table in tables.items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"{r._where(key + '.' + method)} must be a table of config overrides")
+    return tables
 
 
 def load_protocol(name_or_path: str | Path) -> Protocol:
@@ -219,7 +259,16 @@ def load_protocol(name_or_path: str | Path) -> Protocol:
     views = d.strings("views", [])
     image_size = d.get("image_size", int, 84, positive=True)
     demo_seed = d.get("seed", int, 0)
+    demo_variant = d.get("variant", str, "")
+    fractions = d.get("fractions", list, [1.0])
+    for f in fractions:
+        if isinstance(f, bool) or not isinstance(f, int | float) or not 0 < f <= 1:
+            raise ConfigError(f"{d._where('fractions')}: demo fraction {f!r} is outside (0, 1]")
     d.done()
+    method_config = _tables(r, "method_config")
+    for m in method_config:
+        if m not in methods:
+            raise ConfigError(f"{r._where('method_config.' + m)}: {m!r} is not one of this protocol's methods")
     prof_table = r.sub("profiles", required=True)
     profiles = {}
     for pname in prof_table.table:
@@ -232,5 +281,11 @@ def load_protocol(name_or_path: str | Path) -> Protocol:
     proto = Protocol(name=name, version=version, description=description, tasks=tasks, methods=methods,
                      demonstrator=demonstrator, demo_source=source, demo_views=views, demo_image_size=image_size,
                      demo_seed=demo_seed, reward_seeds=reward_seeds, profiles=profiles, path=path,
-                     deviations=deviations)
+                     deviations=deviations, demo_variant=demo_variant, demo_fractions=tuple(fractions),
+                     method_config=method_config)
+    for pname, prof in profiles.items():
+        for task in prof.task_rl:
+            if task not in tasks:
+                raise ConfigError(f"{path}: field 'profiles.{pname}.task_rl.{task}': not one of the protocol's tasks "
+                                  f"({', '.join(tasks)})")
     return proto

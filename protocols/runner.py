@@ -35,15 +35,15 @@ from tasks.errors import ConfigError, IrlbenchError
 def demo_requests(sel: DemoSelection):
     from tasks.demos import DemoRequest
 
-    return [DemoRequest(spec=s, n=sel.n, seed=sel.seed, demonstrator=sel.demonstrator, views=sel.views,
+    return [DemoRequest(spec=s, n=sel.pool or sel.n, seed=sel.seed, demonstrator=sel.demonstrator, views=sel.views,
                         image_size=sel.image_size) for s in sel.specs]
 
 
 def prepare_demos(sel: DemoSelection, cache: Path):
-    """The demos of a selection (generated once into ``cache/demos``)."""
+    """The demos of a selection: the first ``n`` of each spec's pool (generated once into ``cache/demos``)."""
     from tasks.demos import DemoSet, load_or_collect
 
-    return DemoSet.concat([load_or_collect(req, cache / "demos") for req in demo_requests(sel)])
+    return DemoSet.concat([load_or_collect(req, cache / "demos").take(sel.n) for req in demo_requests(sel)])
 
 
 def _make_demo_set(req, cache: Path) -> str:

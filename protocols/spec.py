@@ -23,7 +23,10 @@ def content_hash(obj: Any, n: int = 16) -> str:
 
 @dataclass(frozen=True)
 class DemoSelection:
-    """Which demos a reward is learned from: ``n`` per spec, from the cached sets of ``specs``."""
+    """Which demos a reward is learned from: the first ``n`` of a cached set of ``pool`` demos per spec.
+
+    Demo-count ablations share one generated pool per spec and take nested prefixes of it.
+    """
 
     specs: tuple[str, ...]
     demonstrator: str
@@ -31,6 +34,8 @@ class DemoSelection:
     seed: int = 0
     views: tuple[str, ...] = ()
     image_size: int = 84
+    pool: int = 0
+    """Size of the generated set per spec (0: ``n``)."""
 
 
 @dataclass(frozen=True)

@@ -23,10 +23,10 @@ def _box(p: np.ndarray) -> np.ndarray:
 class ToyReachEnv(gym.Env):
     metadata = {"render_modes": []}
 
-    def __init__(self, frame_views: tuple[str, ...] = (), image_size: int = 8):
+    def __init__(self, frame_views: tuple[str, ...] = (), image_size: int = 8, step_size: float = 0.05):
         self.observation_space = gym.spaces.Box(-2, 2, (5,), np.float32)
         self.action_space = gym.spaces.Box(-1, 1, (2,), np.float32)
-        self.frame_views, self.image_size = tuple(frame_views), image_size
+        self.frame_views, self.image_size, self.step_size = tuple(frame_views), image_size, step_size
 
     def _obs(self) -> np.ndarray:
         d = np.linalg.norm(self.pos - self.goal)
@@ -51,7 +51,7 @@ class ToyReachEnv(gym.Env):
 
     def step(self, action):
         a = np.clip(np.asarray(action, np.float64), -1, 1)
-        self.pos = np.clip(self.pos + 0.05 * a, 0, 1)
+        self.pos = np.clip(self.pos + self.step_size * a, 0, 1)
         d = float(np.linalg.norm(self.pos - self.goal))
         self.latched = self.latched or d < 0.05
         r = -d
@@ -71,7 +71,8 @@ class ToyExpert:
 
 class ToyReachTask(Task):
     name = "toy/reach"
-    embodiments = ("point",)
+    embodiments = ("point", "slow")
+    step_sizes = {"point": 0.05, "slow": 0.04}
     variants = ("standard",)
     demonstrators = ("scripted",)
     views = ("top",)
@@ -83,7 +84,8 @@ class ToyReachTask(Task):
         return "irlbench/ToyReach-v0"
 
     def make_env(self, spec, *, frame_views=(), image_size=8, **kwargs):
-        return TimeLimit(ToyReachEnv(frame_views, image_size), self.episode_steps)
+        step = self.step_sizes[spec.embodiment] if spec is not None else 0.05
+        return TimeLimit(ToyReachEnv(frame_views, image_size, step), self.episode_steps)
 
     def expert(self, spec):
         return ToyExpert()

@@ -96,3 +96,57 @@ def test_unknown_protocol_and_profile():
         load_protocol("quikstart")
     with pytest.raises(UnknownNameError, match=r"profile of protocol 'quickstart' 'huge'"):
         load_protocol("quickstart").expand("huge")
+
+
+def test_demo_fractions_share_one_pool_and_take_nested_prefixes(tmp_path):
+    text = TOY.replace('demonstrator = "scripted"', 'demonstrator = "scripted"\nfractions = [0.5, 1.0]')
+    runs = [r for r in load_protocol(write(tmp_path, text)).expand("smoke") if r.method == "graphirl"]
+    assert sorted({r.demos.n for r in runs}) == [3, 6] and {r.demos.pool for r in runs} == {6}
+    from protocols.runner import demo_requests, prepare_demos
+
+    assert len({q.recipe() for r in runs for q in demo_requests(r.demos)}) == 1  # one generated set
+    half, full = (prepare_demos(r.demos, tmp_path / "cache") for r in (runs[0], runs[-1]))
+    assert half.hashes() == full.hashes()[:3]
+
+
+def test_cross_embodiment_demos_come_from_the_other_embodiments(tmp_path):
+    text = TOY.replace('tasks = ["toy/reach"]', 'tasks = ["toy/reach:point", "toy/reach:slow"]').replace(
+        'demonstrator = "scripted"', 'demonstrator = "scripted"\nsource = "other-embodiments"')
+    runs = [r for r in load_protocol(write(tmp_path, text)).expand("smoke") if r.method == "graphirl"]
+    by_task = {r.task: r.demos.specs for r in runs}
+    assert by_task == {"toy/reach:point:standard": ("toy/reach:slow:standard",),
+                       "toy/reach:slow:standard": ("toy/reach:point:standard",)}
+
+
+def test_per_task_rl_budgets_and_protocol_method_config(tmp_path):
+    text = TOY.replace('tasks = ["toy/reach"]', 'tasks = ["toy/reach:point", "toy/reach:slow"]') + """
+[profiles.smoke.task_rl."toy/reach:slow"]
+total_steps = 450
+[method_config.graphirl]
+augment = false
+"""
+    runs = load_protocol(write(tmp_path, text)).expand("smoke")
+    steps = {(r.task, r.method): r.rl.total_steps for r in runs}
+    assert steps[("toy/reach:point:standard", "env_reward")] == 300
+    assert steps[("toy/reach:slow:standard", "graphirl")] == 450
+    g = next(r for r in runs if r.method == "graphirl")
+    assert dict(g.method_config)["augment"] is False and dict(g.method_config)["iterations"] == 30
+    assert next(r for r in runs if r.task.endswith("slow:standard")).rl.batch_size == 32  # inherited
+
+
+@pytest.mark.parametrize("edit, message", [
+    (('demonstrator = "scripted"', 'demonstrator = "scripted"\nfractions = [0.5, 1.5]'),
+     "demo fraction 1.5 is outside (0, 1]"),
+    (('demonstrator = "scripted"', 'demonstrator = "scripted"\nfractions = [0]'), "demo fraction 0 is outside"),
+    (('demonstrator = "scripted"', 'demonstrator = "scripted"\nsource = "elsewhere"'),
+     "field 'demos.source' is 'elsewhere'; expected one of same, other-embodiments"),
+])
+def test_bad_demo_fields(tmp_path, edit, message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        load_protocol(write(tmp_path, TOY.replace(*edit)))
+
+
+def test_task_rl_for_unknown_task(tmp_path):
+    text = TOY + '\n[profiles.smoke.task_rl."toy/other"]\ntotal_steps = 10\neval_every = 5\n'
+    with pytest.raises(ConfigError, match=re.escape("task_rl.toy/other': not one of the protocol's tasks")):
+        load_protocol(write(tmp_path, text))
