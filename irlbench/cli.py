@@ -117,6 +117,39 @@ def cmd_reproduce(args) -> int:
     return cmd_report(args) or rc
 
 
+def cmd_regress(args) -> int:
+    import tempfile
+
+    from protocols.protocol import load_protocol
+    from protocols.runner import RayExecutor, SerialExecutor, iter_results, run_protocol
+    from reports.regression import baseline_path, compare, read_baseline, write_baseline
+    from reports.results import curves_frame, finals_frame
+
+    proto = load_protocol(args.protocol)
+    # Always a fresh folder: cached demos, models or results would hide the change under test.
+    args.out.mkdir(parents=True, exist_ok=True)
+    out = Path(tempfile.mkdtemp(prefix="regress-", dir=args.out))
+    executor = SerialExecutor() if args.serial else RayExecutor(address=args.address, num_cpus=args.workers)
+    print(f"regression gate: {len(proto.expand(args.profile))} runs of {proto.name} at {args.profile} into {out}",
+          file=sys.stderr)
+    summary = run_protocol(proto, args.profile, out, executor, progress=lambda p: print(p.line(), file=sys.stderr))
+    executor.close()
+    for what, err in summary.failures:
+        print(f"FAILED {what}:\n  {err}", file=sys.stderr)
+    finals = finals_frame(curves_frame(out, proto.name, args.profile))
+    path = args.baseline or baseline_path(proto.name)
+    if args.update_baseline:
+        if summary.failures:
+            print("not updating the baseline: some runs failed", file=sys.stderr)
+            return 1
+        versions = next(iter(iter_results(out, proto.name, args.profile))).versions
+        print(f"baseline written to {write_baseline(proto, args.profile, finals, versions, path)}")
+        return 0
+    result = compare(read_baseline(path), finals)
+    print(result.render())
+    return 0 if result.passed and not summary.failures else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="irlbench", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -159,6 +192,17 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--allow-mixed", action="store_true", help="add to results of another protocol version")
         out_arg(sp)
         sp.set_defaults(fn=fn)
+
+    sp = sub.add_parser("regress", help="run the regression protocol and compare with the committed baseline")
+    sp.add_argument("--protocol", default="regression")
+    sp.add_argument("--profile", default="smoke", choices=["smoke", "small", "paper"])
+    sp.add_argument("--baseline", type=Path, help="baseline JSON (default: reports/baselines/<protocol>.json)")
+    sp.add_argument("--update-baseline", action="store_true", help="rewrite the baseline from this run")
+    sp.add_argument("--address", help="Ray cluster address")
+    sp.add_argument("--workers", type=int, help="local Ray CPUs (default: all cores)")
+    sp.add_argument("--serial", action="store_true", help="run in this process, without Ray")
+    out_arg(sp)
+    sp.set_defaults(fn=cmd_regress)
 
     sp = sub.add_parser("report", help="tables and figures of a protocol's results")
     sp.add_argument("protocol")
