@@ -22,6 +22,10 @@ DEMO_SOURCES = ("same", "other-embodiments")
 """Where a run's demos come from. ``same``: the RL task spec itself; ``other-embodiments``: every
 embodiment of the task but the RL one (the cross-embodiment protocols, spec §5.6)."""
 REWARD_SEEDS = ("shared", "per_seed")
+METRICS = ("success", "score")
+"""What a report plots: ``success`` (latched, xArm and Pusher) or ``score`` (X-MAGICAL's debris fraction)."""
+FIGURES = ("curves", "embodiment_grid", "demo_count")
+"""Report layouts: per-task curves (Fig. 15), variants × embodiments (Fig. 13), final vs demo count (Fig. 14)."""
 
 
 def available() -> list[str]:
@@ -62,6 +66,10 @@ class Protocol:
     """Demo-count ablation: fractions of the profile's demo count, each a separate grid cell."""
     method_config: dict[str, dict[str, Any]] = field(default_factory=dict)
     """Per-method config that is part of the protocol's meaning (all profiles)."""
+    metric: str = "success"
+    figure: str = "curves"
+    published: str = ""
+    """Key of the paper's numbers in ``reports.published`` to print beside ours."""
 
     def profile(self, name: str) -> Profile:
         if name not in self.profiles:
@@ -253,6 +261,9 @@ def load_protocol(name_or_path: str | Path) -> Protocol:
         if m not in method_names():
             raise ConfigError(f"{path}: field 'methods': {UnknownNameError('method', m, method_names())}")
     reward_seeds = r.choice("reward_seeds", REWARD_SEEDS, "shared")
+    metric = r.choice("metric", METRICS, "success")
+    figure = r.choice("figure", FIGURES, "curves")
+    published = r.get("published", str, "")
     d = r.sub("demos")
     demonstrator = d.get("demonstrator", str, "")
     source = d.choice("source", DEMO_SOURCES, "same")
@@ -282,7 +293,7 @@ def load_protocol(name_or_path: str | Path) -> Protocol:
                      demonstrator=demonstrator, demo_source=source, demo_views=views, demo_image_size=image_size,
                      demo_seed=demo_seed, reward_seeds=reward_seeds, profiles=profiles, path=path,
                      deviations=deviations, demo_variant=demo_variant, demo_fractions=tuple(fractions),
-                     method_config=method_config)
+                     method_config=method_config, metric=metric, figure=figure, published=published)
     for pname, prof in profiles.items():
         for task in prof.task_rl:
             if task not in tasks:

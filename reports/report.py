@@ -10,65 +10,24 @@ import json
 from datetime import UTC, datetime
 from pathlib import Path
 
-import matplotlib
+import pandas as pd
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+from methods.registry import load_model
+from protocols.protocol import Protocol
+from protocols.runner import iter_results, results_folder
+from reports.figures import (
+    COLORS,
+    curve_figure,
+    demo_count_figure,
+    embodiment_grid_figure,
+    reward_curve_figure,
+)
+from reports.published import CLAIMS, PUBLISHED
+from reports.results import curves_frame, finals_frame
+from reports.reward_curves import kendall_tau_on_demos
+from reports.stats import summarize
 
-from methods.registry import load_model  # noqa: E402
-from protocols.protocol import Protocol  # noqa: E402
-from protocols.runner import iter_results, results_folder  # noqa: E402
-from reports.results import curves_frame, finals_frame  # noqa: E402
-from reports.reward_curves import example_episodes, kendall_tau_on_demos  # noqa: E402
-from reports.stats import bootstrap_ci, summarize  # noqa: E402
-
-COLORS = {"env_reward": "black", "graphirl": "tab:red", "xirl": "tab:blue", "tcn": "tab:green", "lifs": "tab:purple"}
-
-
-def _save(fig, folder: Path, stem: str) -> list[Path]:
-    paths = [folder / f"{stem}.png", folder / f"{stem}.pdf"]
-    for p in paths:
-        fig.savefig(p, dpi=150, bbox_inches="tight")
-    plt.close(fig)
-    return paths
-
-
-def success_curve_figure(curves: pd.DataFrame, folder: Path, profile: str, metric: str = "success") -> list[Path]:
-    """Success vs env steps per task: mean over seeds with a 95% bootstrap band."""
-    tasks = sorted(curves.task.unique())
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.4), squeeze=False)
-    for ax, task in zip(axes[0], tasks):
-        for method, g in curves[curves.task == task].groupby("method"):
-            per_step = g.groupby("step")[metric]
-            steps = np.array(sorted(g.step.unique()))
-            mean = per_step.mean().loc[steps].to_numpy()
-            band = np.array([bootstrap_ci(per_step.get_group(s).to_numpy()) for s in steps])
-            n = g.seed.nunique()
-            c = COLORS.get(method)
-            ax.plot(steps, mean, label=f"{method} (n={n})", color=c)
-            ax.fill_between(steps, band[:, 0], band[:, 1], alpha=0.2, color=c)
-        ax.set(title=task, xlabel="env steps", ylabel=f"{metric} rate", ylim=(-0.03, 1.03))
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"{metric} vs env steps — profile {profile}; mean over seeds, 95% bootstrap band", fontsize=10,
-                 y=1.03)
-    return _save(fig, folder, f"{metric}_vs_steps")
-
-
-def reward_curve_figure(models: dict, spec: str, folder: Path) -> list[Path]:
-    """Learned reward of each method along two successful and one failed episode (appendix Fig. 7–12)."""
-    episodes = example_episodes(spec)
-    fig, axes = plt.subplots(1, len(episodes), figsize=(4.2 * len(episodes), 3.2), squeeze=False)
-    for ax, ep in zip(axes[0], episodes):
-        for method, model in models.items():
-            ax.plot(np.arange(1, len(ep.batch) + 1), model.rewards(ep.batch), label=method, color=COLORS.get(method))
-        ax.set(title=ep.label, xlabel="step", ylabel="learned reward")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"learned reward along episodes of {spec}", fontsize=10, y=1.03)
-    return _save(fig, folder, "reward_curves")
+__all__ = ["COLORS", "make_report"]
 
 
 def _fmt(s: dict, key: str) -> str:
@@ -81,7 +40,14 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
     curves = curves_frame(out, proto.name, profile)
     curves.to_parquet(folder / "results.parquet", index=False)
     finals = finals_frame(curves)
-    figures = success_curve_figure(curves, folder, profile)
+    metric = proto.metric
+    published = PUBLISHED.get(proto.published, {})
+    if proto.figure == "embodiment_grid":
+        figures = embodiment_grid_figure(curves, folder, profile, metric)
+    elif proto.figure == "demo_count":
+        figures = demo_count_figure(finals, folder, profile, metric)
+    else:
+        figures = curve_figure(curves, folder, profile, metric, reference=published)
     results = list(iter_results(out, proto.name, profile))
     expected = len(proto.expand(profile))
 
@@ -89,16 +55,21 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
              proto.description, "",
              f"Protocol file `{Path(proto.path).name}` version {proto.version} (fingerprint `{proto.fingerprint()}`); "
              f"{len(results)} of {expected} runs finished; generated {datetime.now(UTC):%Y-%m-%d %H:%M} UTC.", "",
-             "## Final success (last evaluation)", "",
+             f"## Final {metric} (last evaluation)", "",
              f"Profile `{profile}`; n = seeds per cell. Mean and interquartile mean (IQM) over seeds, each with a "
-             "95% percentile-bootstrap interval.", "",
-             "| task | method | n | env steps | success mean [95% CI] | success IQM [95% CI] | env return |",
-             "|---|---|---|---|---|---|---|"]
-    for (task, method), g in finals.groupby(["task", "method"]):
-        s = summarize(g.success.to_numpy())
-        lines.append(f"| {task} | {method} | {s['n']} | {int(g.step.max())} | {_fmt(s, 'mean')} | {_fmt(s, 'iqm')} "
-                     f"| {g.env_return.mean():.1f} |")
-    lines += ["", f"![success vs steps]({figures[0].name})", ""]
+             "95% percentile-bootstrap interval." + (" `paper` = the paper's published number." if published else ""),
+             "",
+             f"| task | method | demos | n | env steps | {metric} mean [95% CI] | {metric} IQM [95% CI] | env return |"
+             + (" paper |" if published else ""),
+             "|---|---|---|---|---|---|---|---|" + ("---|" if published else "")]
+    for (task, method, n_demos), g in finals.groupby(["task", "method", "n_demos"]):
+        s = summarize(g[metric].to_numpy())
+        paper = f" {published[method]:.3f} |" if method in published else (" - |" if published else "")
+        lines.append(f"| {task} | {method} | {n_demos or '-'} | {s['n']} | {int(g.step.max())} | {_fmt(s, 'mean')} "
+                     f"| {_fmt(s, 'iqm')} | {g.env_return.mean():.1f} |{paper}")
+    if proto.published in CLAIMS or proto.name in CLAIMS:
+        lines += ["", f"The paper's claim: {CLAIMS.get(proto.published) or CLAIMS[proto.name]}"]
+    lines += ["", f"![{metric}]({figures[0].name})", ""]
 
     # Reward models of this protocol, read back from the cache, for reward curves and the offline check.
     models = {}

@@ -51,5 +51,5 @@ def test_run_then_report(tmp_path, capsys):
     df = pd.read_parquet(folder / "results.parquet")
     assert set(df.method) == {"env_reward", "graphirl"} and df.seed.nunique() == 2
     report = (folder / "report.md").read_text()
-    assert "profile `smoke`" in report and "| graphirl | 2 | 300 |" in report
+    assert "profile `smoke`" in report and "| graphirl | 6 | 2 | 300 |" in report
     assert "Kendall" in report and "Deviations" in report

@@ -1,0 +1,123 @@
+"""Figures, laid out like the paper's; each saved as PNG and PDF.
+
+- :func:`curve_figure`: a metric vs env steps, one panel per task (Figure 15, quickstart);
+- :func:`embodiment_grid_figure`: variants as rows × embodiments as columns (Figure 13);
+- :func:`demo_count_figure`: final metric vs number of demos, one panel per task (Figure 14);
+- :func:`reward_curve_figure`: learned reward along episodes (appendix Figures 7–12).
+
+Bands and error bars are 95% percentile-bootstrap intervals of the mean over seeds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from reports.reward_curves import example_episodes  # noqa: E402
+from reports.stats import bootstrap_ci  # noqa: E402
+
+COLORS = {"env_reward": "black", "graphirl": "tab:red", "xirl": "tab:blue", "tcn": "tab:green", "lifs": "tab:purple"}
+BAND = "mean over seeds, 95% bootstrap band"
+
+
+def save_figure(fig, folder: Path, stem: str) -> list[Path]:
+    paths = [folder / f"{stem}.png", folder / f"{stem}.pdf"]
+    for p in paths:
+        fig.savefig(p, dpi=150, bbox_inches="tight")
+    plt.close(fig)
+    return paths
+
+
+def _plot_curves(ax, curves: pd.DataFrame, metric: str, reference: Mapping[str, float] | None = None) -> None:
+    for method, g in curves.groupby("method"):
+        per_step = g.groupby("step")[metric]
+        steps = np.array(sorted(g.step.unique()))
+        mean = per_step.mean().loc[steps].to_numpy()
+        band = np.array([bootstrap_ci(per_step.get_group(s).to_numpy()) for s in steps])
+        c = COLORS.get(method)
+        ax.plot(steps, mean, label=f"{method} (n={g.seed.nunique()})", color=c)
+        ax.fill_between(steps, band[:, 0], band[:, 1], alpha=0.2, color=c)
+        if reference and method in reference:
+            ax.axhline(reference[method], color=c, ls="--", lw=1)
+    ax.set(xlabel="env steps", ylabel=metric, ylim=(-0.03, 1.03))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+
+
+def curve_figure(curves: pd.DataFrame, folder: Path, profile: str, metric: str = "success",
+                 reference: Mapping[str, float] | None = None, stem: str | None = None) -> list[Path]:
+    """``metric`` vs env steps, one panel per task; ``reference`` values drawn as dashed lines."""
+    tasks = sorted(curves.task.unique())
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.4), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        _plot_curves(ax, curves[curves.task == task], metric, reference)
+        ax.set_title(task, fontsize=9)
+    note = "; dashed: the paper's final numbers" if reference else ""
+    fig.suptitle(f"{metric} vs env steps — profile {profile}; {BAND}{note}", fontsize=10, y=1.03)
+    return save_figure(fig, folder, stem or f"{metric}_vs_steps")
+
+
+def embodiment_grid_figure(curves: pd.DataFrame, folder: Path, profile: str, metric: str = "score",
+                           stem: str = "embodiment_grid") -> list[Path]:
+    """Figure 13's layout: one row per environment variant, one column per RL embodiment."""
+    parts = curves.task.str.split(":", expand=True)
+    curves = curves.assign(embodiment=parts[1], variant=parts[2])
+    variants = sorted(curves.variant.unique(), key=lambda v: (v != "standard", v))
+    embodiments = list(dict.fromkeys(curves.sort_values("task").embodiment))
+    fig, axes = plt.subplots(len(variants), len(embodiments), figsize=(3.6 * len(embodiments), 3.0 * len(variants)),
+                             squeeze=False)
+    for i, variant in enumerate(variants):
+        for j, emb in enumerate(embodiments):
+            sel = curves[(curves.variant == variant) & (curves.embodiment == emb)]
+            ax = axes[i][j]
+            if sel.empty:
+                ax.set_axis_off()
+                continue
+            _plot_curves(ax, sel, metric)
+            ax.set_title(f"{variant} — {emb}", fontsize=9)
+    fig.suptitle(f"{metric} vs env steps per held-out embodiment — profile {profile}; {BAND}", fontsize=10, y=1.02)
+    fig.tight_layout()
+    return save_figure(fig, folder, stem)
+
+
+def demo_count_figure(finals: pd.DataFrame, folder: Path, profile: str, metric: str = "success",
+                      stem: str = "demo_count") -> list[Path]:
+    """Figure 14's layout: final ``metric`` vs number of demos, one panel per task."""
+    tasks = sorted(finals.task.unique())
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.3), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for method, g in finals[finals.task == task].groupby("method"):
+            counts = np.array(sorted(g.n_demos.unique()))
+            vals = [g[g.n_demos == n][metric].to_numpy() for n in counts]
+            mean = np.array([v.mean() for v in vals])
+            ci = np.array([bootstrap_ci(v) for v in vals])
+            c = COLORS.get(method)
+            ax.errorbar(counts, mean, yerr=[mean - ci[:, 0], ci[:, 1] - mean], marker="o", capsize=3, color=c,
+                        label=f"{method} (n={g.seed.nunique()})")
+        ax.set(title=task, xlabel="number of demonstrations", ylabel=f"final {metric}", ylim=(-0.03, 1.03))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"final {metric} vs number of demos — profile {profile}; mean over seeds, 95% bootstrap CI",
+                 fontsize=10, y=1.03)
+    return save_figure(fig, folder, stem)
+
+
+def reward_curve_figure(models: Mapping, spec: str, folder: Path, stem: str = "reward_curves") -> list[Path]:
+    """Learned reward of each method along two successful and one failed episode (appendix Fig. 7–12)."""
+    episodes = example_episodes(spec)
+    fig, axes = plt.subplots(1, len(episodes), figsize=(4.2 * len(episodes), 3.2), squeeze=False)
+    for ax, ep in zip(axes[0], episodes):
+        for method, model in models.items():
+            ax.plot(np.arange(1, len(ep.batch) + 1), model.rewards(ep.batch), label=method, color=COLORS.get(method))
+        ax.set(title=ep.label, xlabel="step", ylabel="learned reward")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"learned reward along episodes of {spec}", fontsize=10, y=1.03)
+    return save_figure(fig, folder, stem)
