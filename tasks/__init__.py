@@ -17,9 +17,34 @@ if TYPE_CHECKING:
 
 registry: Registry[type[Task]] = Registry("task")
 registry.register("xarm/reach", "tasks.xarm.reach:ReachTask")
+registry.register("xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopTask")
 
 _GYM_IDS = {
     "irlbench/XArmReach-v0": ("xarm/reach", "tasks.xarm.reach:ReachEnv", {"max_episode_steps": 50}),
+    "irlbench/SweepToTop-Gripper-Standard-v0": (
+        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        {"max_episode_steps": 100, "kwargs": {"embodiment": "gripper", "variant": "standard"}}),
+    "irlbench/SweepToTop-Gripper-Diverse-v0": (
+        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        {"max_episode_steps": 100, "kwargs": {"embodiment": "gripper", "variant": "diverse"}}),
+    "irlbench/SweepToTop-Shortstick-Standard-v0": (
+        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        {"max_episode_steps": 100, "kwargs": {"embodiment": "shortstick", "variant": "standard"}}),
+    "irlbench/SweepToTop-Shortstick-Diverse-v0": (
+        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        {"max_episode_steps": 100, "kwargs": {"embodiment": "shortstick", "variant": "diverse"}}),
+    "irlbench/SweepToTop-Mediumstick-Standard-v0": (
+        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        {"max_episode_steps": 100, "kwargs": {"embodiment": "mediumstick", "variant": "standard"}}),
+    "irlbench/SweepToTop-Mediumstick-Diverse-v0": (
+        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        {"max_episode_steps": 100, "kwargs": {"embodiment": "mediumstick", "variant": "diverse"}}),
+    "irlbench/SweepToTop-Longstick-Standard-v0": (
+        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        {"max_episode_steps": 50, "kwargs": {"embodiment": "longstick", "variant": "standard"}}),
+    "irlbench/SweepToTop-Longstick-Diverse-v0": (
+        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        {"max_episode_steps": 50, "kwargs": {"embodiment": "longstick", "variant": "diverse"}}),
 }
 
 
