@@ -17,10 +17,17 @@ if TYPE_CHECKING:
 
 registry: Registry[type[Task]] = Registry("task")
 registry.register("xarm/reach", "tasks.xarm.reach:ReachTask")
+registry.register("xarm/push", "tasks.xarm.push:PushTask")
+registry.register("xarm/peg-in-box", "tasks.xarm.peg_in_box:PegInBoxTask")
+registry.register("mujoco/state-pusher", "tasks.pusher.state_pusher:StatePusherTask")
 registry.register("xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopTask")
 
 _GYM_IDS = {
     "irlbench/XArmReach-v0": ("xarm/reach", "tasks.xarm.reach:ReachEnv", {"max_episode_steps": 50}),
+    "irlbench/XArmPush-v0": ("xarm/push", "tasks.xarm.push:PushEnv", {"max_episode_steps": 50}),
+    "irlbench/XArmPegInBox-v0": ("xarm/peg-in-box", "tasks.xarm.peg_in_box:PegInBoxEnv", {"max_episode_steps": 50}),
+    "irlbench/StatePusher-v0": (
+        "mujoco/state-pusher", "tasks.pusher.state_pusher:StatePusherEnv", {"max_episode_steps": 100}),
     "irlbench/SweepToTop-Gripper-Standard-v0": (
         "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
         {"max_episode_steps": 100, "kwargs": {"embodiment": "gripper", "variant": "standard"}}),

@@ -1,9 +1,10 @@
-"""xArm tabletop tasks (GraphIRL's Reach; Push and Peg in Box can reuse the scene).
+"""xArm tabletop tasks: GraphIRL's Reach, Push and Peg in Box.
 
-Modules: ``scene`` (the MJCF builder), ``kinematics`` (IK for resets), ``camera`` (projection
-to normalised image boxes), ``render`` (offscreen views), ``hand`` (the robot-free human-hand
-scene) and ``reach`` (env, expert, demonstrators, task). Importing this package loads nothing
-heavy; ``tasks.xarm.reach`` imports MuJoCo.
+Modules: ``scene`` (the MJCF builder, one per task's objects), ``kinematics`` (IK for resets),
+``camera`` (projection to normalised image boxes), ``render`` (offscreen views), ``hand`` (the
+robot-free human-hand scene and the demonstrators' scripted motion), ``reach``, ``push`` (also
+the contact tasks' shared :class:`~tasks.xarm.push.ArmTaskEnv`) and ``peg_in_box`` (env, expert,
+demonstrators, task each). Importing this package loads nothing heavy; the task modules import MuJoCo.
 """
 
 import os

@@ -86,6 +86,20 @@ class Projector:
         uv = self.project(corners)
         return np.concatenate([uv.min(axis=-2), uv.max(axis=-2)], axis=-1).astype(np.float32)
 
+    def geom_box(self, data: mujoco.MjData, gid: int, corners: np.ndarray) -> np.ndarray:
+        """(4,) float32 box of geom ``gid``'s oriented bounding box, from its local corners (:func:`local_box_corners`).
+
+        The same as ``box(geom_box_corners(model, data, gid))`` (without ``min_z``) in fewer array
+        operations, for boxes computed every step.
+        """
+        # Rotation and projection folded into one affine map: h = c (R^T M) + (p M + o).
+        A = data.geom_xmat[gid].reshape(3, 3).T @ self._M
+        h = corners @ A + (data.geom_xpos[gid] @ self._M + self._o)
+        # min/max of 8 values are cheaper on Python floats than as numpy reductions
+        u = (h[:, 0] / h[:, 2]).tolist()
+        v = (h[:, 1] / h[:, 2]).tolist()
+        return np.array((min(u), min(v), max(u), max(v)), dtype=np.float32)
+
     def cube_box(self, centre: np.ndarray, half: float = EFFECTOR_HALF_SIZE) -> np.ndarray:
         """Box of an axis-aligned cube of half-size ``half`` around a 3-D point (the effector box)."""
         # Homogeneous image coordinates are linear in the point: the centre's plus fixed corner offsets.
@@ -116,3 +130,10 @@ def geom_box_corners(model: mujoco.MjModel, data: mujoco.MjData, geom: str | int
     if min_z is not None:
         world[:, 2] = np.maximum(world[:, 2], min_z)
     return world
+
+
+def local_box_corners(model: mujoco.MjModel, geom: str | int) -> np.ndarray:
+    """(8, 3) corners of a geom's bounding box in the geom's own frame (for :meth:`Projector.geom_box`)."""
+    aabb = model.geom_aabb[model.geom(geom).id]
+    return aabb[:3] + aabb[3:] * _UNIT_CUBE
+

@@ -17,6 +17,13 @@ Frames used below:
 The human-hand scene has no robot: a mocap body ``hand`` whose frame is the gripper frame put at
 the palm centre (site ``palm``), so the egocentric camera sits at the same place relative to the
 effector point in both scenes.
+
+``SceneOptions.task`` picks the task's objects: ``reach`` (a goal marker; the default), ``push``
+(a 7 cm cube and the goal marker, spec §6.4) or ``peg`` (a peg hanging from the gripper on a
+two-capsule chain and an open box, spec §6.5). In the hand scenes every object is a kinematic
+mocap body (the demonstrator's motion is scripted); in the robot scenes of ``push`` and ``peg``
+contacts are on and only the geoms that matter collide (table top, cube or peg, box walls, and
+for ``push`` the gripper's fingers).
 """
 
 from __future__ import annotations
@@ -44,6 +51,64 @@ GRIPPER_QUAT = (0.0, 0.0, 1.0, 0.0)
 """The resulting gripper-base orientation in the world (link7 * (0, 0, 0, 1))."""
 GOAL_RADIUS = 0.0475
 GOAL_HALF_HEIGHT = 0.0015
+
+SCENE_TASKS = ("reach", "push", "peg")
+TASK_TIMESTEP = {"reach": TIMESTEP, "push": TIMESTEP, "peg": 0.001}
+"""MuJoCo timestep per task: 0.002 s (Reach, Push) and 0.001 s (Peg in Box), 20 substeps each (spec §6.1)."""
+
+# Push (spec §6.4): a heavy 7 cm cube with friction 1 and torsional friction (condim 4).
+CUBE_HALF = 0.035
+CUBE_DENSITY = 50000.0
+CUBE_FRICTION = 1.0
+FINGER_TIP_BELOW_GRASP = 0.03
+"""Push's closed finger tips are 3 cm below the tool-centre point (1.4 cm above the table)."""
+PUSHER_HALF = (0.02, 0.0205, 0.02)
+"""Half-sizes (world axes) of the block that pushes the cube: the closed finger tips and pads."""
+PUSHER_BELOW_GRASP = 0.01
+"""The pusher block's centre below the tool-centre point: it spans z 0.594-0.634, across the cube's mid-height
+(0.615); a friction-1 cube pushed well above or below its centre tips over."""
+PUSH_SOLREF = "0.01 1"
+"""Contact time constant of Push's cube and pusher (MuJoCo's default: 0.02 s)."""
+
+
+def pusher_xml() -> str:
+    """Push's ``pusher``: a mocap proxy of the closed finger tips, the only thing that pushes the cube.
+
+    The env moves it with the end-effector target, interpolated over each step's substeps. Pushed
+    through the compliant mocap-weld arm instead, the 17 kg, friction-1 cube sticks, slips and tips
+    (the weld gives ~170 N only centimetres behind its target); a kinematic pusher moves it cleanly.
+    Invisible (group 3): the arm's fingers are drawn where it is.
+    """
+    h = PUSHER_HALF
+    return (f'    <body name="pusher" mocap="true" pos="1.3 0.3 0.624">\n'
+            f'      <geom name="pusher_geom" type="box" size="{_f(h)}" pos="0 0 {-PUSHER_BELOW_GRASP:g}" group="3" '
+            f'contype="2" conaffinity="1" solref="{PUSH_SOLREF}"/>\n    </body>')
+
+# Peg in Box (spec §6.5).
+PEG_RADIUS = 0.03
+PEG_HALF_HEIGHT = 0.035
+PEG_MASS = 0.1
+PEG_BELOW_GRASP = 0.08
+"""The peg's centre hangs 8 cm below the tool-centre point."""
+CHAIN_TOP = 0.11
+"""Where the chain hangs from, along the gripper's z (between the finger tips)."""
+CHAIN_DAMPING = 0.1
+"""Ball-joint damping (N m s/rad), about 3x critical for the hanging peg: it trails the gripper by a few cm
+and settles without swinging back."""
+PEG_SOLREF = "0.004 1"
+"""Contact time constant of the peg (4 timesteps; MuJoCo's default 0.02 s): the arm presses a peg on a straight
+chain with up to ~100 N, which would sink it through the box's 5 mm floor into the table."""
+PEG_SHAPES = ("cylinder", "block", "capsule", "egg")
+"""Objects the hand demos insert (appendix E.2: 4 visually distinct objects); the robot's peg is the cylinder."""
+BOX_INNER_HALF = (0.065, 0.075)
+"""Half-sizes (x, y) of the box interior (about 0.13 x 0.15)."""
+BOX_WALL_HEIGHT = 0.08
+BOX_WALL_HALF = 0.0025
+"""Half-thickness of the box's five thin walls."""
+BOX_BASE_Z = 0.62
+"""Height of the box body's origin (the reference's box position; the walls span z 0.58 to 0.66)."""
+BOX_GOAL_OFFSET = (0.0, 0.075, -0.035)
+"""Goal = box position + this: the interior centre, on the box's floor (spec §6.5)."""
 ROBOT_MOUNT = (1.02, 0.3, 0.50)
 """Where the arm's mounting flange sits (a pedestal beside the table).
 
@@ -118,10 +183,18 @@ class SceneStyle:
     light_dir: tuple[float, float, float] = (0.3, 0.0, -1.0)
     skin_rgb: tuple[float, float, float] = (0.87, 0.68, 0.56)
     sleeve_rgb: tuple[float, float, float] = (0.2, 0.25, 0.4)
+    object_rgb: tuple[float, float, float] = (0.15, 0.35, 0.85)
+    """Push's cube and Peg in Box's peg."""
+    peg_shape: str = "cylinder"
+    """Peg in Box's object, one of ``PEG_SHAPES``."""
+    box_rgb: tuple[float, float, float] = (0.3, 0.65, 0.35)
+    """Peg in Box's box."""
 
     def __post_init__(self) -> None:
         if self.goal_shape not in GOAL_SHAPES:
             raise ValueError(f"unknown goal shape {self.goal_shape!r}; known: {', '.join(GOAL_SHAPES)}")
+        if self.peg_shape not in PEG_SHAPES:
+            raise ValueError(f"unknown peg shape {self.peg_shape!r}; known: {', '.join(PEG_SHAPES)}")
 
 
 @dataclass(frozen=True)
@@ -136,10 +209,14 @@ class SceneOptions:
     """Reach needs no contacts; off makes ``mj_step`` cheaper."""
     render_slices: int = 12
     """Tessellation of round geoms: fewer triangles render faster in software GL."""
+    task: str = "reach"
+    """The task's objects: ``reach``, ``push`` or ``peg``. Robot scenes of push and peg always have contacts."""
 
     def __post_init__(self) -> None:
         if self.agent not in ("xarm", "hand"):
             raise ValueError(f"unknown scene agent {self.agent!r}; known: hand, xarm")
+        if self.task not in SCENE_TASKS:
+            raise ValueError(f"unknown scene task {self.task!r}; known: {', '.join(SCENE_TASKS)}")
 
 
 def _f(values: Sequence[float]) -> str:
@@ -165,7 +242,7 @@ def goal_marker_xml(style: SceneStyle) -> str:
     return f'<geom {common} type="ellipsoid" size="{_f((0.045, 0.045, 0.025))}" pos="0 0 0"/>'
 
 
-def _arm_xml(mount: Sequence[float]) -> str:
+def _arm_xml(mount: Sequence[float], task: str = "reach", style: SceneStyle | None = None) -> str:
     """The xArm7 bodies (nested), the gripper, the egocentric camera and the grasp site."""
     children: dict[str, list[tuple]] = {}
     for entry in XARM7_CHAIN:
@@ -193,20 +270,24 @@ def _arm_xml(mount: Sequence[float]) -> str:
         for child in children.get(name, []):
             lines.append(body(child, depth + 1))
         if name == "link7":
-            lines.append(_gripper_xml(depth + 1))
+            lines.append(_gripper_xml(depth + 1, task, style or SceneStyle()))
         lines.append(f"{ind}</body>")
         return "\n".join(lines)
 
     return body(children["world"][0], 2)
 
 
-def _gripper_xml(depth: int) -> str:
-    """A two-finger gripper: base, two fingers on driver hinges about +-x, the grasp site, the camera."""
+def _gripper_xml(depth: int, task: str = "reach", style: SceneStyle | None = None) -> str:
+    """A two-finger gripper: base, two fingers on driver hinges about +-x, the grasp site, the camera.
+
+    ``push``: the fingers are rigid, colliding boxes that reach just past the grasp site (see
+    ``_rigid_fingers_xml``). ``peg``: Reach's gripper with the peg's chain hanging from it.
+    """
     ind = "  " * depth
     fp = FIRST_PERSON
     dark, light = _rgba(_JOINT_RGBA), _rgba(_ARM_RGBA)
     fingers = []
-    for side, sign in (("left", 1.0), ("right", -1.0)):
+    for side, sign in (("left", 1.0), ("right", -1.0)) if task != "push" else ():
         # Driver hinges about +-x at (0, +-0.035, 0.059), range [0, 0.85] (0 = open); a weak spring keeps
         # them open, as the reference's fixed gripper command does.
         fingers.append(f"""{ind}  <body name="{side}_finger" pos="0 {0.035 * sign:.4g} 0.059" gravcomp="1">
@@ -224,11 +305,118 @@ def _gripper_xml(depth: int) -> str:
 {ind}        class="arm"/>
 {ind}  <site name="grasp" pos="0 0 {GRASP_OFFSET:g}" size="0.006" group="3"/>
 {ind}  <camera name="first_person" pos="{_f(fp["pos"])}" euler="{_f(fp["euler"])}" fovy="{fp["fovy"]:g}"/>
-{chr(10).join(fingers)}
+{chr(10).join(fingers)}{_gripper_extras_xml(depth + 1, task, style or SceneStyle())}
 {ind}</body>"""
 
 
+def _gripper_extras_xml(depth: int, task: str, style: SceneStyle) -> str:
+    """Push's rigid fingers or Peg in Box's chain and peg, in the gripper frame (z down); empty for Reach."""
+    if task == "reach":
+        return ""
+    ind = "  " * depth
+    dark = _rgba(_JOINT_RGBA)
+    if task == "push":
+        # Closed, rigid fingers (no driver joints), as gym's FetchPush blocks its gripper: the reference's
+        # gripper command is fixed. They are visual only: the cube is pushed by the ``pusher`` proxy.
+        top, tip = 0.059, GRASP_OFFSET + FINGER_TIP_BELOW_GRASP
+        half, mid = (tip - top) / 2, (tip + top) / 2
+        lines = []
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            lines.append(f'{ind}<geom name="{side}_finger_g" type="box" size="0.009 0.006 {half:.6g}" '
+                         f'pos="0 {0.0065 * sign:.4g} {mid:.6g}" mass="0.05" rgba="{dark}" class="arm"/>')
+            lines.append(f'{ind}<geom name="{side}_pad_g" type="box" size="0.015 0.004 0.0095" '
+                         f'pos="0 {0.0165 * sign:.4g} {tip - 0.012:.6g}" mass="0.01" rgba="0.1 0.1 0.1 1" '
+                         f'class="arm"/>')
+        return "\n" + "\n".join(lines)
+    # peg: two capsules on ball joints, the peg rigidly at the end, its centre PEG_BELOW_GRASP below the grasp site.
+    link = (GRASP_OFFSET + PEG_BELOW_GRASP - PEG_HALF_HEIGHT - CHAIN_TOP) / 2
+    joint = f'type="ball" damping="{CHAIN_DAMPING:g}" armature="0.0001"'
+    return f"""
+{ind}<body name="chain1" pos="0 0 {CHAIN_TOP:g}">
+{ind}  <joint name="chain1_joint" {joint}/>
+{ind}  <geom name="chain1_g" type="capsule" fromto="0 0 0 0 0 {link:.6g}" size="0.004" mass="0.005" rgba="{dark}"/>
+{ind}  <body name="chain2" pos="0 0 {link:.6g}">
+{ind}    <joint name="chain2_joint" {joint}/>
+{ind}    <geom name="chain2_g" type="capsule" fromto="0 0 0 0 0 {link:.6g}" size="0.004" mass="0.005" rgba="{dark}"/>
+{ind}    <body name="peg" pos="0 0 {link + PEG_HALF_HEIGHT:.6g}">
+{ind}      {peg_geom_xml(style, collide=True)}
+{ind}      <site name="peg" size="0.005" group="3"/>
+{ind}    </body>
+{ind}  </body>
+{ind}</body>"""
+
+
+def peg_geom_xml(style: SceneStyle, collide: bool) -> str:
+    """The peg geom ``peg_geom`` (its axis along the body's z); the robot's peg is the cylinder."""
+    common = f'name="peg_geom" rgba="{_rgba(style.object_rgb)}" mass="{PEG_MASS:g}"'
+    if collide:
+        common += f' contype="1" conaffinity="3" condim="4" solref="{PEG_SOLREF}"'
+    else:
+        common += ' contype="0" conaffinity="0"'
+    shape = style.peg_shape
+    if shape == "cylinder":
+        return f'<geom {common} type="cylinder" size="{_f((PEG_RADIUS, PEG_HALF_HEIGHT))}"/>'
+    if shape == "block":
+        return f'<geom {common} type="box" size="0.027 0.027 {PEG_HALF_HEIGHT:g}"/>'
+    if shape == "capsule":
+        return f'<geom {common} type="capsule" size="0.026 0.012"/>'
+    return f'<geom {common} type="ellipsoid" size="0.03 0.03 0.04"/>'  # egg
+
+
+def cube_xml(style: SceneStyle, dynamic: bool) -> str:
+    """Push's cube: body ``object`` (a free body in the robot scene, a mocap body in the hand scene)."""
+    rgba = _rgba(style.object_rgb)
+    z = TABLE_TOP_Z + CUBE_HALF
+    if dynamic:
+        head = f'<body name="object" pos="1.355 0.3 {z:.6g}">\n      <freejoint name="object_joint"/>'
+        geom = (f'<geom name="object_geom" type="box" size="{_f([CUBE_HALF] * 3)}" density="{CUBE_DENSITY:g}" '
+                f'friction="{CUBE_FRICTION:g} 0.005 0.0001" condim="4" solref="{PUSH_SOLREF}" rgba="{rgba}" '
+                f'contype="1" conaffinity="3"/>')
+    else:
+        head = f'<body name="object" mocap="true" pos="1.355 0.3 {z:.6g}">'
+        geom = f'<geom name="object_geom" type="box" size="{_f([CUBE_HALF] * 3)}" rgba="{rgba}"/>'
+    return f"""    {head}
+      {geom}
+      <site name="object" size="0.005" group="3"/>
+    </body>"""
+
+
+BOX_WALLS = ("box_bottom", "box_wall_left", "box_wall_right", "box_wall_near", "box_wall_far")
+
+
+def box_xml(style: SceneStyle, collide: bool) -> str:
+    """Peg in Box's open box: mocap body ``box`` (placed per episode), five thin walls and site ``goal``.
+
+    The box position is the reference's: the interior spans y in [0, 0.15] and z in [-0.035, 0.04]
+    of the box frame, so the interior centre on the floor is at ``BOX_GOAL_OFFSET``.
+    """
+    ix, iy = BOX_INNER_HALF
+    t = BOX_WALL_HALF
+    hz = BOX_WALL_HEIGHT / 2
+    bottom_z = BOX_GOAL_OFFSET[2] - t
+    cy = BOX_GOAL_OFFSET[1]
+    col = ' contype="2" conaffinity="1"' if collide else ""
+    rgba = _rgba(style.box_rgb)
+    walls = [
+        ("box_bottom", (ix + 2 * t, iy + 2 * t, t), (0.0, cy, bottom_z)),
+        ("box_wall_left", (t, iy + 2 * t, hz), (-(ix + t), cy, 0.0)),
+        ("box_wall_right", (t, iy + 2 * t, hz), (ix + t, cy, 0.0)),
+        ("box_wall_near", (ix, t, hz), (0.0, cy - iy - t, 0.0)),
+        ("box_wall_far", (ix, t, hz), (0.0, cy + iy + t, 0.0)),
+    ]
+    geoms = "\n".join(f'      <geom name="{n}" type="box" size="{_f(size)}" pos="{_f(pos)}" rgba="{rgba}"{col}/>'
+                      for n, size, pos in walls)
+    return f"""    <body name="box" mocap="true" pos="1.605 0.3 {BOX_BASE_Z:g}">
+{geoms}
+      <site name="goal" pos="{_f(BOX_GOAL_OFFSET)}" size="0.005" group="3"/>
+    </body>"""
+
+
 def _hand_xml(style: SceneStyle) -> str:
+    return hand_body_xml(style)
+
+
+def hand_body_xml(style: SceneStyle, camera: bool = True, pos: Sequence[float] = (1.3, 0.3, 0.66)) -> str:
     """A floating right hand, palm down, fingers towards +x (the demonstrator reaches in from the robot's side).
 
     The mocap body ``hand`` has the gripper frame's orientation with its origin at the palm centre
@@ -237,6 +425,8 @@ def _hand_xml(style: SceneStyle) -> str:
     """
     fp = FIRST_PERSON
     cam_pos = (fp["pos"][0], fp["pos"][1], fp["pos"][2] - GRASP_OFFSET)
+    cam = (f'\n      <camera name="first_person" pos="{_f(cam_pos)}" euler="{_f(fp["euler"])}" fovy="{fp["fovy"]:g}"/>'
+           if camera else "")
     skin = _rgba(style.skin_rgb)
     sleeve = _rgba(style.sleeve_rgb)
     fingers = []
@@ -245,9 +435,8 @@ def _hand_xml(style: SceneStyle) -> str:
         tip = (0.042 + length * math.cos(0.35), y, -length * math.sin(0.35))
         fingers.append(f'      <geom name="finger{i}" type="capsule" fromto="{_f((0.042, y, 0.0, *tip))}" '
                        f'size="0.0085" rgba="{skin}"/>')
-    return f"""    <body name="hand" mocap="true" pos="1.3 0.3 0.66" quat="{_f(GRIPPER_QUAT)}">
-      <site name="palm" size="0.006" group="3"/>
-      <camera name="first_person" pos="{_f(cam_pos)}" euler="{_f(fp["euler"])}" fovy="{fp["fovy"]:g}"/>
+    return f"""    <body name="hand" mocap="true" pos="{_f(pos)}" quat="{_f(GRIPPER_QUAT)}">
+      <site name="palm" size="0.006" group="3"/>{cam}
       <body name="hand_shape" quat="{_f(GRIPPER_QUAT)}">
       <geom name="palm_g" type="box" size="0.045 0.042 0.013" rgba="{skin}"/>
 {chr(10).join(fingers)}
@@ -258,6 +447,19 @@ def _hand_xml(style: SceneStyle) -> str:
     </body>"""
 
 
+def hand_camera_xml() -> str:
+    """Mocap body ``hand_camera`` holding the hand scene's ``first_person`` camera, apart from the hand.
+
+    Placed at the palm centre with the gripper's fixed orientation (``HandScene.set_body("hand", ...)``
+    moves it along), so the view matches the robot's egocentric camera even when the hand turns.
+    """
+    fp = FIRST_PERSON
+    cam_pos = (fp["pos"][0], fp["pos"][1], fp["pos"][2] - GRASP_OFFSET)
+    return (f'    <body name="hand_camera" mocap="true" pos="1.3 0.3 0.66" quat="{_f(GRIPPER_QUAT)}">\n'
+            f'      <camera name="first_person" pos="{_f(cam_pos)}" euler="{_f(fp["euler"])}" fovy="{fp["fovy"]:g}"/>\n'
+            f'    </body>')
+
+
 def build_scene_xml(options: SceneOptions | None = None) -> str:
     """The MJCF string of one scene.
 
@@ -265,11 +467,19 @@ def build_scene_xml(options: SceneOptions | None = None) -> str:
     ``ee_mocap`` + the arm (``link1`` .. ``link7``, ``gripper``, site ``grasp``, joints ``joint1`` ..
     ``joint7``, ``left_driver_joint``) or ``hand`` (mocap; site ``palm``); cameras ``third_person``
     (world) and ``first_person`` (on the gripper or the hand).
+
+    ``push`` adds body ``object`` (free joint ``object_joint`` in the robot scene, mocap in the hand
+    scene; geom ``object_geom``, site ``object``); its fingers have no joints. ``peg`` adds body
+    ``peg`` (geom ``peg_geom``, site ``peg``; on the chain ``chain1``/``chain2`` under the gripper,
+    or a mocap body in the hand scene) and the mocap body ``box`` (walls ``BOX_WALLS``, site
+    ``goal``) instead of the goal marker.
     """
     o = options or SceneOptions()
     s = o.style
     tp = THIRD_PERSON
-    contact_flag = "" if o.contacts else '<flag contact="disable"/>'
+    robot_contacts = o.agent == "xarm" and o.task != "reach"
+    contact_flag = "" if (o.contacts or robot_contacts) else '<flag contact="disable"/>'
+    table_contact = ' contype="2" conaffinity="1"' if robot_contacts else ""
     legs = []
     for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
         x = TABLE_POS[0] + sx * (TABLE_HALF[0] - 0.04)
@@ -277,7 +487,32 @@ def build_scene_xml(options: SceneOptions | None = None) -> str:
         h = (TABLE_POS[2] - TABLE_HALF[2]) / 2
         legs.append(f'      <geom name="table_leg{i}" type="box" size="0.025 0.025 {h:.5g}" '
                     f'pos="{_f((x - TABLE_POS[0], y - TABLE_POS[1], h - TABLE_POS[2]))}" rgba="{_rgba(s.table_rgb)}"/>')
-    agent = _arm_xml(o.robot_mount) if o.agent == "xarm" else _hand_xml(s)
+    if o.agent == "xarm":
+        agent = _arm_xml(o.robot_mount, o.task, s)
+    elif o.task == "reach":
+        agent = _hand_xml(s)
+    else:  # push / peg: the hand turns about z while pushing; its egocentric camera keeps the gripper's heading
+        agent = hand_body_xml(s, camera=False) + "\n" + hand_camera_xml()
+    objects = ""
+    if o.task == "push":
+        objects = cube_xml(s, dynamic=o.agent == "xarm")
+        if o.agent == "xarm":
+            objects += "\n" + pusher_xml()
+    elif o.task == "peg":
+        objects = box_xml(s, collide=o.agent == "xarm")
+        if o.agent == "hand":  # the held object: kinematic, posed with the hand
+            objects += f"""
+    <body name="peg" mocap="true" pos="1.3 0.3 0.6">
+      {peg_geom_xml(s, collide=False)}
+      <site name="peg" size="0.005" group="3"/>
+    </body>"""
+    goal = "" if o.task == "peg" else f"""
+    <body name="goal" mocap="true" pos="1.605 0.3 {TABLE_TOP_Z:g}">
+      {goal_marker_xml(s)}
+      <site name="goal" size="0.005" group="3"/>
+    </body>"""
+    if objects:
+        goal = "\n" + objects + goal
     mocap = (f'    <body name="ee_mocap" mocap="true" pos="1.3 0.3 0.8" quat="{_f(EE_QUAT)}">'
              f'<site name="ee_target" size="0.005" group="3"/></body>') if o.agent == "xarm" else ""
     pedestal = ""
@@ -289,9 +524,9 @@ def build_scene_xml(options: SceneOptions | None = None) -> str:
                 'solref="0.01 1" solimp="0.95 0.99 0.001"/>\n  </equality>') if o.agent == "xarm" else ""
     ld = np.asarray(s.light_dir, dtype=float)
     ld = ld / np.linalg.norm(ld)
-    return f"""<mujoco model="xarm_reach_{o.agent}">
+    return f"""<mujoco model="xarm_{o.task}_{o.agent}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{TIMESTEP:g}" integrator="Euler">{contact_flag}</option>
+  <option timestep="{TASK_TIMESTEP[o.task]:g}" integrator="Euler">{contact_flag}</option>
   <visual>
     <global offwidth="640" offheight="640"/>
     <quality shadowsize="0" offsamples="0" numslices="{o.render_slices}"
@@ -308,19 +543,15 @@ def build_scene_xml(options: SceneOptions | None = None) -> str:
   <worldbody>
     <light name="sun" directional="true" castshadow="false" pos="1.5 0.3 3" dir="{_f(ld)}"
            diffuse="{_f([s.light_diffuse] * 3)}" specular="0 0 0"/>
-    <geom name="floor" type="plane" size="3 3 0.1" rgba="{_rgba(s.floor_rgb)}"/>
+    <geom name="floor" type="plane" size="3 3 0.1" rgba="{_rgba(s.floor_rgb)}"{table_contact}/>
     <camera name="third_person" pos="{_f(tp["pos"])}" euler="{_f(tp["euler"])}" fovy="{tp["fovy"]:g}"/>
     <body name="table" pos="{_f(TABLE_POS)}">
-      <geom name="table_top" type="box" size="{_f(TABLE_HALF)}" rgba="{_rgba(s.table_rgb)}"/>
+      <geom name="table_top" type="box" size="{_f(TABLE_HALF)}" rgba="{_rgba(s.table_rgb)}"{table_contact}/>
 {chr(10).join(legs)}
     </body>
 {pedestal}
 {agent}
-{mocap}
-    <body name="goal" mocap="true" pos="1.605 0.3 {TABLE_TOP_Z:g}">
-      {goal_marker_xml(s)}
-      <site name="goal" size="0.005" group="3"/>
-    </body>
+{mocap}{goal}
   </worldbody>
 {equality}
 </mujoco>
