@@ -136,8 +136,12 @@ class EvalCurveCallback(BaseCallback):
 
 
 def train_sac(make_env: Callable[[], Any], model: RewardModel, rl: RLConfig, seed: int,
-              on_eval: Callable[[dict], None] | None = None) -> tuple[list[dict], dict[str, float]]:
-    """Train SAC on ``model``'s reward; returns the evaluation curve and timings."""
+              on_eval: Callable[[dict], None] | None = None,
+              on_trained: Callable[[SAC], None] | None = None) -> tuple[list[dict], dict[str, float]]:
+    """Train SAC on ``model``'s reward; returns the evaluation curve and timings.
+
+    ``on_trained`` receives the trained agent (e.g. to save its actor as an expert).
+    """
     t0 = time.perf_counter()
     venv = DummyVecEnv([make_env for _ in range(rl.n_envs)])
     venv.seed(seed)
@@ -157,6 +161,8 @@ def train_sac(make_env: Callable[[], Any], model: RewardModel, rl: RLConfig, see
     callback = EvalCurveCallback(eval_fn, rl.eval_every, on_eval)
     agent.learn(total_timesteps=rl.total_steps, callback=callback)
     env.close()
+    if on_trained:
+        on_trained(agent)
     total = time.perf_counter() - t0
     return callback.curve, {"rl_s": total - eval_time[0], "eval_s": eval_time[0],
                             "env_steps_per_s": rl.total_steps / max(total - eval_time[0], 1e-9)}
