@@ -271,13 +271,28 @@ def _check_folder(folder: Path, proto: Protocol, profile: str, allow_mixed: bool
     meta_path.write_text(json.dumps(meta, indent=1))
 
 
+def select_runs(runs: list[RunSpec], tasks: Iterable[str] = (), methods: Iterable[str] = ()) -> list[RunSpec]:
+    """The runs on any of ``tasks`` (spec prefixes, e.g. ``xmagical/sweep-to-top:longstick``) and ``methods``."""
+    tasks, methods = tuple(tasks), tuple(methods)
+    known_tasks, known_methods = sorted({r.task for r in runs}), sorted({r.method for r in runs})
+    for t in tasks:
+        if not any(k.startswith(t) for k in known_tasks):
+            raise ConfigError(f"--task {t!r} matches none of the protocol's tasks: {', '.join(known_tasks)}")
+    for m in methods:
+        if m not in known_methods:
+            raise ConfigError(f"--method {m!r} is not one of the protocol's methods: {', '.join(known_methods)}")
+    return [r for r in runs if (not tasks or any(r.task.startswith(t) for t in tasks))
+            and (not methods or r.method in methods)]
+
+
 def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | None = None,
-                 progress: Callable[[Progress], None] | None = None, allow_mixed: bool = False) -> RunSummary:
-    """Run every unfinished RunSpec of ``proto`` at ``profile``; results go to ``out``."""
+                 progress: Callable[[Progress], None] | None = None, allow_mixed: bool = False,
+                 tasks: Iterable[str] = (), methods: Iterable[str] = ()) -> RunSummary:
+    """Run every unfinished RunSpec of ``proto`` at ``profile`` (or those on ``tasks``/``methods``)."""
     t0 = time.perf_counter()
     out = Path(out)
     cache = out / "cache"
-    runs = proto.expand(profile)
+    runs = select_runs(proto.expand(profile), tasks, methods)
     folder = results_folder(out, proto.name, profile)
     _check_folder(folder, proto, profile, allow_mixed)
     run_dir = folder / "runs"

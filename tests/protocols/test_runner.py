@@ -85,3 +85,19 @@ def test_a_failing_fit_is_reported_and_other_runs_finish(tmp_path, monkeypatch):
     assert summary.finished == 1  # env_reward
     assert any("boom" in err for _, err in summary.failures)
     assert any("skipped" in err for _, err in summary.failures)
+
+
+def test_select_runs_by_task_and_method(tmp_path):
+    from protocols.runner import select_runs
+    from tasks.errors import ConfigError
+
+    text = TOY.replace('tasks = ["toy/reach"]', 'tasks = ["toy/reach:point", "toy/reach:slow"]')
+    proto = load_protocol(write(tmp_path, text))
+    runs = proto.expand("smoke")
+    picked = select_runs(runs, tasks=["toy/reach:slow"], methods=["graphirl"])
+    assert {(r.task, r.method) for r in picked} == {("toy/reach:slow:standard", "graphirl")} and len(picked) == 2
+    with pytest.raises(ConfigError, match="matches none of the protocol's tasks"):
+        select_runs(runs, tasks=["toy/other"])
+    summary = run_protocol(proto, "smoke", tmp_path / "out", SerialExecutor(), methods=["env_reward"],
+                           tasks=["toy/reach:point"])
+    assert summary.total == 2 and summary.finished == 2
