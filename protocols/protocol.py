@@ -42,6 +42,8 @@ class Profile:
     """Per-method config overrides that are budgets (iterations, image size)."""
     task_rl: dict[str, RLConfig] = field(default_factory=dict)
     """Per-task RL budgets (the paper trains each task for its own number of steps)."""
+    image_size: int = 0
+    """Demo render size at this profile (0: the protocol's ``demos.image_size``); CPU profiles render small."""
 
 
 @dataclass(frozen=True)
@@ -127,7 +129,7 @@ class Protocol:
                     selections = [DemoSelection(
                         specs=self.demo_specs(task, spec), demonstrator=task.check_demonstrator(self.demonstrator),
                         n=max(1, round(f * pool)), seed=self.demo_seed, views=self.demo_views,
-                        image_size=self.demo_image_size, pool=pool) for f in self.demo_fractions]
+                        image_size=prof.image_size or self.demo_image_size, pool=pool) for f in self.demo_fractions]
                 for demos in selections:
                     for seed in range(prof.seeds):
                         runs.append(RunSpec(
@@ -197,13 +199,16 @@ def _read_profile(name: str, r: _Reader) -> Profile:
         raise ConfigError(f"{r._where('demos')} must be a positive integer or 'full', got {demos!r}")
     if isinstance(demos, int) and demos <= 0:
         raise ConfigError(f"{r._where('demos')} must be positive, got {demos}")
+    image_size = r.get("image_size", int, 0, positive=False)
+    if image_size < 0:
+        raise ConfigError(f"{r._where('image_size')} must be positive, got {image_size}")
     rl = _read_rl(r.sub("rl", required=True))
     task_rl_r = r.sub("task_rl")
     task_rl = {task: _read_rl(task_rl_r.sub(task, required=True), base=rl) for task in task_rl_r.table}
     task_rl_r.done()
     fit = _tables(r, "fit")
     r.done()
-    return Profile(name=name, seeds=seeds, demos=demos, rl=rl, fit=fit, task_rl=task_rl)
+    return Profile(name=name, seeds=seeds, demos=demos, rl=rl, fit=fit, task_rl=task_rl, image_size=image_size)
 
 
 def _read_rl(r: _Reader, base: RLConfig | None = None) -> RLConfig:

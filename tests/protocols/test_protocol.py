@@ -150,3 +150,10 @@ def test_task_rl_for_unknown_task(tmp_path):
     text = TOY + '\n[profiles.smoke.task_rl."toy/other"]\ntotal_steps = 10\neval_every = 5\n'
     with pytest.raises(ConfigError, match=re.escape("task_rl.toy/other': not one of the protocol's tasks")):
         load_protocol(write(tmp_path, text))
+
+
+def test_profile_image_size_overrides_the_demo_render_size(tmp_path):
+    text = TOY.replace('demonstrator = "scripted"', 'demonstrator = "scripted"\nviews = ["top"]\nimage_size = 64')
+    text = text.replace("demos = 6", "demos = 6\nimage_size = 16")
+    g = next(r for r in load_protocol(write(tmp_path, text)).expand("smoke") if r.method == "graphirl")
+    assert g.demos.image_size == 16 and g.demos.views == ("top",)
