@@ -109,9 +109,13 @@ def demo_count_figure(finals: pd.DataFrame, folder: Path, profile: str, metric: 
     return save_figure(fig, folder, stem)
 
 
-def reward_curve_figure(models: Mapping, spec: str, folder: Path, stem: str = "reward_curves") -> list[Path]:
-    """Learned reward of each method along two successful and one failed episode (appendix Fig. 7–12)."""
-    episodes = example_episodes(spec)
+def reward_curve_figure(models: Mapping, spec: str, folder: Path, stem: str = "reward_curves",
+                        views: tuple[str, ...] = (), image_size: int = 84) -> list[Path]:
+    """Learned reward of each method along two successful and one failed episode (appendix Fig. 7–12).
+
+    ``views``/``image_size``: the frames vision methods read (rendered only when given).
+    """
+    episodes = example_episodes(spec, views=views, image_size=image_size)
     fig, axes = plt.subplots(1, len(episodes), figsize=(4.2 * len(episodes), 3.2), squeeze=False)
     for ax, ep in zip(axes[0], episodes):
         for method, model in models.items():

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from methods.registry import load_model
+from methods.registry import get_learner, load_model
 from protocols.protocol import Protocol
 from protocols.runner import iter_results, results_folder
 from reports.figures import (
@@ -90,8 +90,11 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
                                        image_size=demos["image_size"])
             lines.append(f"| {spec['task']} | {method} | {demos['demonstrator']} | {tau['tau_mean']:.3f} "
                          f"| {tau['tau_min']:.3f} |")
-        first_task = next(iter(models.values()))[1]["task"]
-        rc = reward_curve_figure({m: mv[0] for m, mv in models.items()}, first_task, folder)
+        first = next(iter(models.values()))[1]
+        vision = any("frames" in get_learner(m).consumes for m in models)
+        rc = reward_curve_figure({m: mv[0] for m, mv in models.items()}, first["task"], folder,
+                                 views=tuple(first["demos"]["views"]) if vision else (),
+                                 image_size=first["demos"]["image_size"])
         lines += ["", f"![reward curves]({rc[0].name})", ""]
 
     timings = pd.DataFrame([{"method": r.spec["method"], **r.timings} for r in results])
