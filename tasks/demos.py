@@ -27,7 +27,7 @@ import numpy as np
 from tasks.errors import ConfigError, CorruptFileError, ShapeError
 
 FORMAT_VERSION = 1
-DEMO_CODE_VERSION = 1
+DEMO_CODE_VERSION = 2
 """Bump when a change to experts, demonstrators, cameras or boxes changes the demos they make."""
 
 _ARRAYS = ("frames", "boxes", "states", "actions", "env_rewards", "scores")

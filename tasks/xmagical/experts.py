@@ -2,8 +2,9 @@
 
 Scripted (``scripted``): :class:`~tasks.xmagical.controller.Sweeper` reading the env's scene. For demos,
 :func:`sample_params` draws a style per episode from the demo seed (speed, margins, aim offset, job order,
-action noise, gripper finger use), so that 1000 demos differ the way rollouts of the paper's five SAC experts
-do (appendix C.1) rather than repeating one trajectory per layout.
+action noise; for the gripper also the clearance its planned paths keep, its grip and how steeply it likes to
+take blocks), so that 1000 demos differ the way rollouts of the paper's five SAC experts do (appendix C.1)
+rather than repeating one trajectory per layout.
 
 SAC (``sac``; appendix C.1: SAC trained on the env reward, five seeds per embodiment). Training lives in
 ``protocols/``; here only loading and acting. Layout under ``$IRLBENCH_XMAGICAL_EXPERTS``::
@@ -40,16 +41,19 @@ SAC_FORMAT = "irlbench-sac-actor-1"
 def sample_params(embodiment: str, seed: int) -> SweepParams:
     """A per-episode style for the scripted expert, drawn from ``seed``.
 
-    The ranges are narrow where the horizon is tight (gripper and short stick need nearly every step of
-    their 100) and wider for the medium and long stick; all keep the mean final score >= 0.9.
+    The ranges are narrow where the horizon is tight (the short stick needs nearly every step of its 100) and
+    wider for the medium and long stick and for the gripper, whose planner leaves it about a quarter of its
+    steps; all keep the mean final score >= 0.9.
     """
     rng = np.random.default_rng([seed, 7919])
     u = lambda lo, hi: float(rng.uniform(lo, hi))  # noqa: E731
-    if embodiment == "gripper":  # the tightest: any slack costs a block in some episodes
+    if embodiment == "gripper":
+        # speeds, margins, the gap its paths keep, how hard it grips, how much it minds taking a block at a
+        # slant (which changes the approach angles it picks), its order and noise
         return SweepParams(
-            margin=u(0.015, 0.03), standoff=u(0.01, 0.03), lane_clearance=u(0.0, 0.01), aim_offset=u(-0.02, 0.02),
-            turn_gain=u(0.9, 1.0), order=str(rng.choice(["best", "best", "best", "nearest"])),
-            grab=bool(rng.random() < 0.8), carry_angle=u(0.45, 0.55), drift=u(0.25, 0.32),
+            speed=u(0.65, 0.8), push_speed=u(0.6, 0.8), margin=u(0.01, 0.05), standoff=u(0.0, 0.08),
+            clearance=u(0.03, 0.07), cradle=u(0.2, 0.3), slant_cost=u(0.0, 0.02), turn_gain=u(0.8, 1.0),
+            noise=u(0.0, 0.05), order=str(rng.choice(["best"] * 3 + ["nearest"] * 2 + ["left", "right"])),
             seed=int(rng.integers(2**31)))
     if embodiment == "shortstick":
         return SweepParams(

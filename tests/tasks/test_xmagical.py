@@ -304,12 +304,37 @@ def test_demo_with_frames_and_variety():
 
 @pytest.mark.parametrize("emb", EMBS)
 def test_scripted_experts_do_the_task(emb):
-    """A regression guard on few seeds; the report's means use 100 seeds per embodiment and variant."""
+    """The issue's level, a mean final score >= 0.9 in both environments, with the demos' styles on a few seeds
+    (a regression guard; the report's means use 100 seeds per embodiment and environment)."""
     task = SweepToTopTask()
     for var in VARS:
         spec = task.resolve(f"xmagical/sweep-to-top:{emb}:{var}")
-        scores = [task.record_demo(spec, "scripted", seed).scores[-1] for seed in range(8)]
-        assert np.mean(scores) >= 0.7, (emb, var, scores)
+        scores = [task.record_demo(spec, "scripted", seed).scores[-1] for seed in range(12)]
+        assert np.mean(scores) >= 0.9, (emb, var, scores)
+
+
+def test_gripper_expert_is_seeded_and_styles_differ():
+    from tasks.xmagical.controller import GripperSweeper, Sweeper
+    from tasks.xmagical.experts import sample_params
+
+    assert type(Sweeper("gripper")) is GripperSweeper and type(Sweeper("shortstick")) is Sweeper
+    task = SweepToTopTask()
+    spec = task.resolve("xmagical/sweep-to-top:gripper:diverse")
+    a, again = (task.record_demo(spec, "scripted", 3) for _ in range(2))
+    assert a.content_hash() == again.content_hash() and a.success
+    # one layout, two styles: different paths to the same end
+    env = SweepToTopEnv("gripper")
+    runs = []
+    for style in (1, 2):
+        env.reset(seed=5)
+        sweeper = Sweeper("gripper", sample_params("gripper", style))
+        actions, info = [], {"success": False}
+        while not info["success"] and len(actions) < env.horizon:
+            actions.append(sweeper.act(env.scene()))
+            *_, info = env.step(actions[-1])
+        assert info["success"], style
+        runs.append(np.array(actions))
+    assert len(runs[0]) != len(runs[1]) or not np.allclose(runs[0], runs[1])
 
 
 def test_sac_expert_loads_plain_weights(tmp_path, monkeypatch):
