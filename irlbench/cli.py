@@ -84,14 +84,15 @@ def cmd_fit(args) -> int:
 
 def cmd_run(args) -> int:
     from protocols.protocol import load_protocol
-    from protocols.runner import RayExecutor, SerialExecutor, run_protocol
+    from protocols.runner import RayExecutor, SerialExecutor, run_protocol, select_runs
 
     proto = load_protocol(args.protocol)
+    runs = select_runs(proto.expand(args.profile), args.task or (), args.method or ())
     executor = SerialExecutor() if args.serial else RayExecutor(address=args.address, num_cpus=args.workers)
-    print(f"{proto.name} at profile {args.profile}: {len(proto.expand(args.profile))} runs, "
+    print(f"{proto.name} at profile {args.profile}: {len(runs)} runs, "
           f"{executor.parallelism} worker(s), results in {args.out}", file=sys.stderr)
     summary = run_protocol(proto, args.profile, args.out, executor, progress=lambda p: print(p.line(), file=sys.stderr),
-                           allow_mixed=args.allow_mixed)
+                           allow_mixed=args.allow_mixed, tasks=args.task or (), methods=args.method or ())
     executor.close()
     print(f"{summary.finished} runs finished, {summary.skipped} already done, {len(summary.failures)} failed "
           f"({summary.seconds:.0f} s); results in {summary.folder}")
@@ -106,6 +107,25 @@ def cmd_report(args) -> int:
 
     path = make_report(load_protocol(args.protocol), args.profile, args.out, offline_check=not args.no_offline_check)
     print(f"report written to {path}")
+    return 0
+
+
+def cmd_reward_check(args) -> int:
+    from reports.reward_check import parse_overrides, reward_check
+
+    methods = [m for item in args.methods for m in item.split(",") if m]
+    models = {}
+    for pair in args.model or []:
+        method, sep, folder = pair.partition("=")
+        if not sep:
+            raise SystemExit(f"--model expects METHOD=FOLDER, got {pair!r}")
+        models[method] = Path(folder)
+    overrides = parse_overrides(_overrides(args.set or []))
+    result = reward_check(methods, args.task, args.profile, out=args.out, demonstrator=args.demonstrator or "",
+                          views=args.views, fit_seed=args.fit_seed, overrides=overrides, model_dirs=models,
+                          progress=lambda line: print(line, file=sys.stderr))
+    print(result.table())
+    print(f"summary, figure and JSON in {result.folder}")
     return 0
 
 
@@ -150,6 +170,21 @@ def cmd_regress(args) -> int:
     return 0 if result.passed and not summary.failures else 1
 
 
+def cmd_train_experts(args) -> int:
+    from protocols.experts import train_sac_expert
+    from protocols.spec import RLConfig
+
+    rl = RLConfig(total_steps=args.steps, eval_every=max(args.steps // 10, 1), eval_episodes=args.eval_episodes,
+                  learning_starts=min(5000, args.steps // 2))
+    for k in range(args.experts):
+        pt = train_sac_expert(args.task, k, rl, args.root,
+                              on_eval=lambda row: print(f"  expert {k} step {row['step']}: score {row['score']:.3f}",
+                                                        file=sys.stderr))
+        print(f"saved {pt}")
+    print(f"use them with IRLBENCH_XMAGICAL_EXPERTS={args.root} and --demonstrator sac")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="irlbench", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -190,8 +225,18 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--workers", type=int, help="local Ray CPUs (default: all cores)")
         sp.add_argument("--serial", action="store_true", help="run in this process, without Ray")
         sp.add_argument("--allow-mixed", action="store_true", help="add to results of another protocol version")
+        sp.add_argument("--task", action="append", help="only runs on this task spec prefix (repeatable)")
+        sp.add_argument("--method", action="append", help="only runs of this method (repeatable)")
         out_arg(sp)
         sp.set_defaults(fn=fn)
+
+    sp = sub.add_parser("train-experts", help="train SAC experts on the env reward (demonstrator 'sac')")
+    sp.add_argument("task", help="task spec, e.g. xmagical/sweep-to-top:longstick:diverse")
+    sp.add_argument("--experts", type=int, default=5, help="how many seeds (the paper: 5)")
+    sp.add_argument("--steps", type=int, default=2_000_000, help="env steps each (the paper: 2M)")
+    sp.add_argument("--eval-episodes", type=int, default=20)
+    sp.add_argument("--root", type=Path, default=Path("experts"), help="where to write them")
+    sp.set_defaults(fn=cmd_train_experts)
 
     sp = sub.add_parser("regress", help="run the regression protocol and compare with the committed baseline")
     sp.add_argument("--protocol", default="regression")
@@ -203,6 +248,19 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--serial", action="store_true", help="run in this process, without Ray")
     out_arg(sp)
     sp.set_defaults(fn=cmd_regress)
+
+    sp = sub.add_parser("reward-check", help="fit (or load) reward models and check them offline: Kendall tau on "
+                                             "held-out demos, success/failure reward gap, reward-curve figure")
+    sp.add_argument("methods", nargs="+", metavar="METHOD", help="one or more methods (or a comma list)")
+    sp.add_argument("task", help="task spec, e.g. xarm/reach")
+    sp.add_argument("--profile", default="smoke", choices=["smoke", "small", "paper"])
+    sp.add_argument("--demonstrator", default="")
+    sp.add_argument("--views", nargs="*", help="camera views for methods that read frames (default: the first)")
+    sp.add_argument("--fit-seed", type=int, default=0)
+    sp.add_argument("--set", nargs="*", metavar="METHOD.KEY=VALUE", help="method config overrides")
+    sp.add_argument("--model", nargs="*", metavar="METHOD=FOLDER", help="check a saved model instead of fitting")
+    out_arg(sp)
+    sp.set_defaults(fn=cmd_reward_check)
 
     sp = sub.add_parser("report", help="tables and figures of a protocol's results")
     sp.add_argument("protocol")

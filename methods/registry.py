@@ -4,10 +4,18 @@ An outside package declares, in its pyproject.toml::
 
     [project.entry-points."irlbench.methods"]
     my_method = "my_package.my_method:MyLearner"
+
+Entry points are read once, at the first lookup. A package installed into an already running
+process (a notebook, a test) becomes visible after ``rescan_plugins()``; ``registered(name, value)``
+registers a learner for the duration of a ``with`` block (e.g. to run the conformance kit on a
+method before it has its registry line). See ``methods/README.md``.
 """
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Iterator
+from contextlib import contextmanager
 from importlib.metadata import entry_points
 from pathlib import Path
 
@@ -19,8 +27,15 @@ ENTRY_POINT_GROUP = "irlbench.methods"
 registry: Registry[type[RewardLearner]] = Registry("method")
 registry.register("env_reward", "methods.env_reward:EnvRewardLearner")
 registry.register("graphirl", "methods.graphirl:GraphIRLLearner")
+registry.register("lifs", "methods.lifs:LIFSLearner")
+registry.register("tcn", "methods.tcn:TCNLearner")
+registry.register("xirl", "methods.xirl:XIRLLearner")
+
+BUILTINS = tuple(registry.names())
+"""The methods that ship with irlbench (``env_reward``, ``graphirl``, ``lifs``, ``tcn``, ``xirl``)."""
 
 _plugins_loaded = False
+_plugin_names: set[str] = set()
 
 
 def _load_plugins() -> None:
@@ -31,6 +46,39 @@ def _load_plugins() -> None:
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name not in registry:
             registry.register(ep.name, ep.value)
+            _plugin_names.add(ep.name)
+
+
+def rescan_plugins() -> list[str]:
+    """Read the ``irlbench.methods`` entry points again; returns the plugin names now registered.
+
+    For a package installed (or put on ``sys.path``) after the first lookup in this process.
+    Plugins whose entry point has disappeared are dropped; built-ins are never touched.
+    """
+    global _plugins_loaded
+    importlib.invalidate_caches()
+    current = {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    for name in sorted(_plugin_names - current):
+        registry._items.pop(name, None)  # Registry has no public removal; only plugin names are dropped
+        _plugin_names.discard(name)
+    _plugins_loaded = False
+    _load_plugins()
+    return sorted(_plugin_names)
+
+
+@contextmanager
+def registered(name: str, value: type[RewardLearner] | str) -> Iterator[None]:
+    """Register a learner under ``name`` inside a ``with`` block, then restore the registry as it was."""
+    _load_plugins()
+    had, old = name in registry, registry._items.get(name)
+    registry.register(name, value, replace=True)
+    try:
+        yield
+    finally:
+        if had:
+            registry._items[name] = old  # type: ignore[assignment]
+        else:
+            registry._items.pop(name, None)
 
 
 def names() -> list[str]:

@@ -1,0 +1,153 @@
+"""XIRL: a reward from an image encoder trained with Temporal Cycle-Consistency on demo videos.
+
+Zakka et al., "XIRL: Cross-embodiment Inverse Reinforcement Learning", CoRL 2021,
+arXiv:2106.03911 (https://arxiv.org/abs/2106.03911). Implemented from
+``reference/methods_and_tasks_spec.md``:
+
+* §2.1 — ResNet-18 trunk + Linear(512, 32) on 112×112 RGB in [0, 1], no mean/std normalisation
+  (``methods.nets.encoders``);
+* §2.2 — the deterministic TCC loss, ``regression_mse``, ``l2`` similarity, softmax temperature 1.0
+  (XIRL's X-MAGICAL config overrides the base 0.1, §9 item 1), shared with GraphIRL (``methods.nets.tcc``);
+* §2.3 — 40 frames per video from the ``uniform`` sampler, 4 videos per batch;
+* §2.4 — random resized crop, colour jitter, grayscale, blur, one draw per video (``methods.nets.frames``);
+* §2.5 — goal embedding g, distance scale 1/D₀ and reward −scale·‖φ(I) − g‖₂, exactly as GraphIRL's
+  (``methods.nets.goal_reward``, ``FrameEmbeddingModel``).
+
+Defaults are XIRL's X-MAGICAL pretraining config: Adam lr 1e-5, weight decay 1e-4, 4000 iterations,
+embedding 32.
+
+Deviations from the reference, on purpose:
+
+1. **Random initialisation by default.** The reference starts from ImageNet weights, which cannot be
+   downloaded here; ``pretrained_weights`` takes a local ResNet-18 state dict. Which one was used is
+   recorded in the model's meta (``encoder_init``) and so in every run result.
+2. **Goal from unaugmented frames** (``goal_augment=False``), as GraphIRL computes it; newer XIRL
+   keeps its training augmentations there (§9 item 3): set ``goal_augment=True`` for that.
+3. One camera view (``view``, an index into the demos' views); the reference reads one rendered view too.
+4. Videos shorter than ``num_frames`` get repeated frame indices (``UniformSampler``), where the
+   reference would index past their end. Context frames (``num_context_frames`` = 1 in the reference's
+   X-MAGICAL config) are not implemented: each frame is embedded alone.
+5. Resizing is antialiased bilinear, not cv2 bicubic (``methods.nets.frames``, deviation 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from methods.base import LogFn, RewardLearner
+from methods.nets.encoders import FrameEmbeddingModel, check_vision_config, init_encoder
+from methods.nets.frames import AUGMENTATIONS, demo_videos, video_batch
+from methods.nets.samplers import SAMPLERS, make_sampler
+from methods.nets.tcc import LOSS_TYPES, SIMILARITIES, tcc_loss
+from tasks.demos import DemoSet
+from tasks.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class XIRLConfig:
+    """XIRL hyperparameters; defaults are XIRL's X-MAGICAL pretraining config (spec §2.1–2.4)."""
+
+    encoder: str = "resnet18"
+    """Image encoder: ``resnet18`` (the paper's, §2.1) or ``small_cnn`` (CPU profiles)."""
+    pretrained_weights: str = ""
+    """Path of a local ResNet-18 state dict (the paper uses ImageNet weights); empty: random initialisation."""
+    embedding_size: int = 32
+    """Width E of the Linear head, the embedding (§2.1)."""
+    image_size: int = 112
+    """Side in pixels the frames are resized to (§2.1)."""
+    view: int = 0
+    """Which camera view of the demos the encoder reads (an index into the demos' views)."""
+    num_frames: int = 40
+    """Frames sampled per video for each TCC step (§2.2 table)."""
+    batch_size: int = 4
+    """Videos per TCC step; TCC compares every ordered pair, so at least 2 (§2.2 table)."""
+    learning_rate: float = 1e-5
+    """Adam learning rate (§2.2 table)."""
+    weight_decay: float = 1e-4
+    """Adam weight decay (§2.2 table)."""
+    iterations: int = 4000
+    """Optimizer steps (§2.2 table)."""
+    temperature: float = 1.0
+    """TCC softmax temperature τ; XIRL's X-MAGICAL config sets 1.0 over the base 0.1 (§9 item 1)."""
+    loss: str = "regression_mse"
+    """TCC loss variant: regression_mse, regression_mse_var, regression_huber or classification (§2.2)."""
+    similarity: str = "l2"
+    """TCC similarity: l2 or cosine (§2.2)."""
+    normalize_embeddings: bool = False
+    """L2-normalise the embedding (then TCC does not divide similarities by E); off for X-MAGICAL (§2.1)."""
+    frame_sampler: str = "uniform"
+    """How training frames are picked from each video: uniform, window or variable_strided (§2.3)."""
+    augmentations: tuple[str, ...] = AUGMENTATIONS
+    """Training augmentations, one draw per video (§2.4); empty: resize only."""
+    crop_scale: tuple[float, float] = (0.8, 1.0)
+    """Area range of the random resized crop: (0.8, 1) in XIRL, (0.6, 1) in GraphIRL's copy (§9 item 4)."""
+    goal_augment: bool = False
+    """Augment the frames the goal and scale are computed on, as newer XIRL does (§9 item 3)."""
+    log_every: int = 100
+    """Report ``fit/loss`` through the log callback every this many steps."""
+
+    def __post_init__(self) -> None:
+        check_vision_config(self, "xirl")
+        if self.loss not in LOSS_TYPES:
+            raise ConfigError(f"unknown xirl loss {self.loss!r}; known: {', '.join(LOSS_TYPES)}")
+        if self.similarity not in SIMILARITIES:
+            raise ConfigError(f"unknown xirl similarity {self.similarity!r}; known: {', '.join(SIMILARITIES)}")
+        trainable = sorted(set(SAMPLERS) - {"all"})
+        if self.frame_sampler not in trainable:
+            raise ConfigError(f"unknown xirl frame_sampler {self.frame_sampler!r}; known: {', '.join(trainable)}")
+        if self.batch_size < 2 or self.num_frames < 2:
+            raise ConfigError(f"xirl needs batch_size >= 2 and num_frames >= 2 for TCC, got batch_size="
+                              f"{self.batch_size}, num_frames={self.num_frames}")
+        if not self.temperature > 0:
+            raise ConfigError(f"xirl temperature must be > 0, got {self.temperature}")
+
+
+class XIRLModel(FrameEmbeddingModel):
+    """XIRL's reward: −scale · ‖φ(frame) − g‖₂ (§2.5). Reads ``batch.frames`` (B, V, H, W, 3) uint8."""
+
+    method = "xirl"
+
+
+class XIRLLearner(RewardLearner):
+    """Fits an XIRLModel on demo videos with TCC (§2.2), then sets its goal (§2.5)."""
+
+    name = "xirl"
+    consumes = frozenset({"frames"})
+    config_cls = XIRLConfig
+    model_cls = XIRLModel
+
+    def _fit(self, demos: DemoSet, config: XIRLConfig, rng: np.random.Generator, log: LogFn) -> XIRLModel:
+        videos, meta = demo_videos(demos, config.view, self.name)  # each (L, H, W, 3) uint8
+        model = XIRLModel(config, meta)
+        model.meta.update(init_encoder(model.net, config.encoder, config.pretrained_weights))
+        model.net.train()
+        sampler = make_sampler(config.frame_sampler, config.num_frames)
+        optimizer = torch.optim.Adam(model.net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+        tcc_options = dict(loss_type=config.loss, similarity=config.similarity, temperature=config.temperature,
+                           normalize_embeddings=config.normalize_embeddings)
+        B, T = config.batch_size, config.num_frames
+
+        for step in range(1, config.iterations + 1):
+            # 1. A batch of videos (distinct when there are enough) and sorted frames of each (§2.3).
+            picks = rng.choice(len(videos), size=B, replace=len(videos) < B)
+            idxs = [sampler.sample(len(videos[v]), rng) for v in picks]
+            # 2. Those frames, one augmentation per video, at the method's resolution (§2.4).
+            x = video_batch([videos[v] for v in picks], idxs, config.image_size, rng, config.augmentations,
+                            config.crop_scale)  # (B, T, 3, S, S)
+            # 3. Embed every frame, then TCC over all ordered pairs of videos (§2.2), one Adam step.
+            embs = model.encode(x.flatten(0, 1)).reshape(B, T, -1)
+            loss = tcc_loss(embs, torch.from_numpy(np.stack(idxs)),
+                            torch.tensor([len(videos[v]) for v in picks]), **tcc_options)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            if step % config.log_every == 0:
+                log(step, {"fit/loss": loss.item()})
+
+        # 4. Goal embedding and distance scale from the training demos' first and last frames (§2.5).
+        model.net.eval()
+        model.set_goal(demos, rng if config.goal_augment else None, config.augmentations, config.crop_scale)
+        return model

@@ -1,0 +1,157 @@
+"""The conformance kit (``methods.testing.check_learner``) over every built-in method, and the template.
+
+Also the shared tiny data of the vision-method tests: ``video_demos`` (synthetic reach episodes
+with 16-px frames on which progress is visible) and ``TINY`` (per-method overrides for fits of
+well under a second).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import re
+
+import numpy as np
+import pytest
+
+from methods.base import ObsBatch
+from methods.registry import BUILTINS, get_learner, names
+from methods.template import TemplateLearner
+from methods.testing import ConformanceError, check_learner
+from tasks.demos import DemoSet, Trajectory
+from tests.methods.conftest import make_reach_trajectory
+
+SIZE = 16
+_VISION = {"encoder": "small_cnn", "image_size": SIZE, "learning_rate": 1e-3, "weight_decay": 0.0,
+           "batch_size": 2, "iterations": 30, "log_every": 10}
+TINY: dict[str, dict] = {
+    "env_reward": {},
+    "graphirl": {"iterations": 30, "embedding_size": 8, "num_frames": 8, "learning_rate": 1e-3, "weight_decay": 0.0},
+    "xirl": {**_VISION, "num_frames": 8},
+    "tcn": {**_VISION, "num_frames": 8, "neg_radius": 2},
+    "lifs": {**_VISION, "num_frames": 6},
+}
+"""Config overrides for a tiny fit of each built-in method (16-px frames, the small CNN, 30 steps)."""
+
+
+def draw_progress(boxes: np.ndarray, seed: int, size: int = SIZE) -> np.ndarray:
+    """(T, 2, 4) boxes [effector, goal] → (T, 1, size, size, 3) uint8 frames that show progress.
+
+    A red bar grows from the left edge with the effector's progress 1 − d_t / d_0 toward the goal,
+    in a band of rows and on a background grey drawn per episode: easy enough for a 16-px CNN to
+    learn in a few hundred steps, so the tests check the pipeline rather than the data.
+    """
+    rng = np.random.default_rng(seed)
+    centres = (boxes[..., :2] + boxes[..., 2:]) / 2
+    dist = np.linalg.norm(centres[:, 0] - centres[:, 1], axis=-1)
+    progress = np.clip(1.0 - dist / dist[0], 0.0, 1.0)
+    frames = np.full((len(boxes), 1, size, size, 3), int(rng.integers(20, 120)), np.uint8)
+    top = int(rng.integers(0, size - 4))
+    for t, p in enumerate(progress):
+        frames[t, 0, top:top + 4, : int(round(p * size))] = (230, 30, 30)
+    return frames
+
+
+@functools.cache
+def video_demos(n: int, seed: int = 0) -> DemoSet:
+    """``n`` synthetic reach episodes (``tests.methods.conftest``) with 16-px frames of their progress."""
+    trajs = []
+    for i in range(n):
+        t = make_reach_trajectory(seed + i)
+        trajs.append(dataclasses.replace(t, frames=draw_progress(t.boxes, seed + i)))
+    return DemoSet(trajs)
+
+
+def short_video_demos(lengths: list[int]) -> DemoSet:
+    """Episodes cut to the given lengths (for the short-video errors)."""
+    out = []
+    for i, n in enumerate(lengths):
+        t = video_demos(len(lengths))[i]
+        out.append(Trajectory(frames=t.frames[:n], boxes=t.boxes[:n], states=t.states[:n], actions=t.actions[:n - 1],
+                              env_rewards=t.env_rewards[:n - 1], scores=t.scores[:n], success=True, spec=t.spec,
+                              demonstrator=t.demonstrator, seed=t.seed))
+    return DemoSet(out)
+
+
+# --- every built-in method passes the kit -------------------------------------------------------
+
+
+def test_the_builtins_are_the_five_methods():
+    assert BUILTINS == ("env_reward", "graphirl", "lifs", "tcn", "xirl")
+    assert set(BUILTINS) <= set(names()) and set(TINY) == set(BUILTINS)
+
+
+@pytest.mark.parametrize("method", BUILTINS)
+def test_builtin_method_conforms(method):
+    model = check_learner(method, video_demos(6), TINY[method])
+    assert model.method == method
+
+
+def test_template_conforms_without_being_registered():
+    assert "template" not in names()
+    model = check_learner(TemplateLearner(), video_demos(6), {"iterations": 50})
+    assert "template" not in names()  # registered only for the duration of the checks
+    assert model.rewards(ObsBatch.from_trajectory(video_demos(6)[0])).shape == (len(video_demos(6)[0]),)
+
+
+# --- the kit catches broken methods -------------------------------------------------------------
+
+
+class _BatchDependentModel(TemplateLearner.model_cls):
+    """A broken model: its rewards depend on which other observations share the batch."""
+
+    def rewards(self, batch):
+        r = super().rewards(batch)
+        return (r - r.mean()).astype(np.float32)
+
+
+class _BatchDependent(TemplateLearner):
+    model_cls = _BatchDependentModel
+
+    def _fit(self, demos, config, rng, log):
+        model = super()._fit(demos, config, rng, log)
+        model.__class__ = _BatchDependentModel
+        return model
+
+
+class _Unseeded(TemplateLearner):
+    """A broken method: it draws from an RNG that fit does not seed."""
+
+    _calls = 0
+
+    def _fit(self, demos, config, rng, log):
+        _Unseeded._calls += 1
+        return super()._fit(demos, config, np.random.default_rng(_Unseeded._calls), log)
+
+
+def test_kit_catches_batch_dependent_rewards():
+    learner = _BatchDependent()
+    with pytest.raises(ConformanceError, match=re.escape("method 'template' fails 'batch-size invariance'")):
+        check_learner(learner, video_demos(6), {"iterations": 5})
+
+
+def test_kit_catches_a_fit_that_ignores_the_seed():
+    with pytest.raises(ConformanceError, match="fails 'same seed gives the same model'"):
+        check_learner(_Unseeded(), video_demos(6), {"iterations": 5})
+
+
+def test_kit_names_the_method_when_the_learner_is_not_one():
+    with pytest.raises(ConformanceError, match="fails 'is a RewardLearner'"):
+        check_learner(object(), video_demos(6))  # type: ignore[arg-type]
+
+
+def test_kit_needs_a_frozen_config():
+    @dataclasses.dataclass
+    class Loose:
+        iterations: int = 5
+
+    class LooseLearner(TemplateLearner):
+        config_cls = Loose
+
+    with pytest.raises(ConformanceError, match="config is a frozen dataclass"):
+        check_learner(LooseLearner(), video_demos(6))
+
+
+def test_get_learner_still_lists_the_methods_on_a_typo():
+    with pytest.raises(KeyError, match=r"unknown method 'xirll'; known: env_reward, graphirl, lifs, tcn, xirl"):
+        get_learner("xirll")
