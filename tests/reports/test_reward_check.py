@@ -44,9 +44,16 @@ def test_profiles_scale_budgets_only():
     assert PROFILES["smoke"].image_size < PROFILES["small"].image_size < PROFILES["paper"].image_size
 
 
-def test_check_writes_summary_and_figure_and_reuses_the_model_cache(tmp_path):
+@pytest.fixture(scope="module")
+def checked(tmp_path_factory):
+    out = tmp_path_factory.mktemp("check")
     lines: list[str] = []
-    result = reward_check(["env_reward", "graphirl", "xirl"], "toy/reach", TINY, out=tmp_path, progress=lines.append)
+    result = reward_check(["env_reward", "graphirl", "xirl"], "toy/reach", TINY, out=out, progress=lines.append)
+    return out, result, lines
+
+
+def test_check_writes_summary_and_figure(checked):
+    _, result, lines = checked
     assert [r["method"] for r in result.rows] == ["env_reward", "graphirl", "xirl"]
     for name in ("summary.json", "summary.md", "reward_curves.png", "reward_curves.pdf"):
         assert (result.folder / name).stat().st_size > 0, name
@@ -55,21 +62,25 @@ def test_check_writes_summary_and_figure_and_reuses_the_model_cache(tmp_path):
     rows = {r["method"]: r for r in doc["rows"]}
     assert rows["env_reward"]["tau_demos_mean"] > 0.9 and rows["env_reward"]["gap"] > 0  # the env's own reward
     assert rows["xirl"]["encoder_init"] == "random" and rows["xirl"]["config"]["image_size"] == 16
-    assert len(rows["graphirl"]["tau_demos"]) == 3 and -1 <= rows["graphirl"]["separation"] <= 1
+    assert len(rows["graphirl"]["tau_demos"]) == 3 and 0 <= rows["graphirl"]["separation"] <= 1
     assert "| xirl |" in (result.folder / "summary.md").read_text()
     assert any(line.startswith("fitting xirl") for line in lines)
-    # Fitted once: a second check loads every model from out/cache/models, as protocols do.
-    lines.clear()
-    again = reward_check(["graphirl", "xirl"], "toy/reach", TINY, out=tmp_path, progress=lines.append)
-    assert all(not line.startswith("fitting") for line in lines)
-    assert again.rows[1]["tau_demos"] == result.rows[2]["tau_demos"]
 
 
-def test_a_saved_model_can_be_checked_instead_of_fitted(tmp_path):
-    first = reward_check(["graphirl"], "toy/reach", TINY, out=tmp_path / "a")
-    folder = first.rows[0]["model"]
-    result = reward_check(["graphirl"], "toy/reach", TINY, out=tmp_path / "b", model_dirs={"graphirl": folder})
-    assert result.rows[0]["tau_demos"] == first.rows[0]["tau_demos"]
+def test_a_second_check_reuses_the_model_cache(checked):
+    out, result, _ = checked
+    lines: list[str] = []
+    again = reward_check(["xirl"], "toy/reach", TINY, out=out, progress=lines.append)
+    assert any(line.startswith("loading xirl") for line in lines)
+    assert not any(line.startswith("fitting") for line in lines)
+    assert again.rows[0]["tau_demos"] == result.rows[2]["tau_demos"]
+
+
+def test_a_saved_model_can_be_checked_instead_of_fitted(checked, tmp_path):
+    _, first, _ = checked
+    folder = first.rows[1]["model"]
+    result = reward_check(["graphirl"], "toy/reach", TINY, out=tmp_path, model_dirs={"graphirl": folder})
+    assert result.rows[0]["tau_demos"] == first.rows[1]["tau_demos"]
 
 
 def test_bad_requests_name_the_problem(tmp_path, monkeypatch):
