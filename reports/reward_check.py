@@ -20,6 +20,10 @@ into ``out/reward-check/<task>/<demonstrator>/<profile>/``.
 
 Profiles live here, in ``PROFILES``, not in a protocol TOML: a protocol fixes one demo image size
 for all its profiles, while this check renders smaller frames at ``smoke`` than at ``paper``.
+
+Vision methods read the task's first camera view unless ``views`` says otherwise. On xArm Reach the
+egocentric ``first_person`` view, where the goal marker grows and centres as the gripper nears it,
+gave XIRL a much higher τ than ``third_person`` (0.83 against 0.56 at ``small``, xarm demos).
 """
 
 from __future__ import annotations

@@ -114,8 +114,8 @@ def test_sac_speed_vision_reward_vs_env_reward():
           f"{CPU_SIZE} px third-person) {med['xirl']:.0f}; ratio {ratio:.3f} (target >= 0.5)\n"
           f"  per vision-reward step {per_step_ms:.1f} ms: rendering {render_ms:.1f} ms, reward model "
           f"{model_ms:.1f} ms (one frame per call), the rest (SAC update, physics, wrappers) "
-          f"{per_step_ms - render_ms - model_ms:.1f} ms; env alone {plain:.0f} steps/s, with rendering "
-          f"{rendered:.0f} steps/s")
+          f"{per_step_ms - render_ms - model_ms:.1f} ms (a whole env-reward step: {1000 / med['env_reward']:.1f} ms); "
+          f"env alone {plain:.0f} steps/s, with rendering {rendered:.0f} steps/s")
     assert ratio >= 0.5
 
 
