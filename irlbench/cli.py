@@ -92,9 +92,11 @@ def cmd_run(args) -> int:
     print(f"{proto.name} at profile {args.profile}: {len(runs)} runs, "
           f"{executor.parallelism} worker(s), results in {args.out}", file=sys.stderr)
     summary = run_protocol(proto, args.profile, args.out, executor, progress=lambda p: print(p.line(), file=sys.stderr),
-                           allow_mixed=args.allow_mixed, tasks=args.task or (), methods=args.method or ())
+                           allow_mixed=args.allow_mixed, tasks=args.task or (), methods=args.method or (),
+                           reuse=not args.no_reuse)
     executor.close()
-    print(f"{summary.finished} runs finished, {summary.skipped} already done, {len(summary.failures)} failed "
+    reused = f", {summary.reused} reused from other protocols" if summary.reused else ""
+    print(f"{summary.finished} runs finished, {summary.skipped} already done{reused}, {len(summary.failures)} failed "
           f"({summary.seconds:.0f} s); results in {summary.folder}")
     for what, err in summary.failures:
         print(f"FAILED {what}:\n  {err}", file=sys.stderr)
@@ -177,9 +179,10 @@ def cmd_train_experts(args) -> int:
     rl = RLConfig(total_steps=args.steps, eval_every=max(args.steps // 10, 1), eval_episodes=args.eval_episodes,
                   learning_starts=min(5000, args.steps // 2))
     for k in range(args.experts):
-        pt = train_sac_expert(args.task, k, rl, args.root,
-                              on_eval=lambda row: print(f"  expert {k} step {row['step']}: score {row['score']:.3f}",
-                                                        file=sys.stderr))
+        def on_eval(row, k=k):
+            print(f"  expert {k} step {row['step']}: score {row['score']:.3f}", file=sys.stderr)
+
+        pt = train_sac_expert(args.task, k, rl, args.root, on_eval=on_eval)
         print(f"saved {pt}")
     print(f"use them with IRLBENCH_XMAGICAL_EXPERTS={args.root} and --demonstrator sac")
     return 0
@@ -225,6 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--workers", type=int, help="local Ray CPUs (default: all cores)")
         sp.add_argument("--serial", action="store_true", help="run in this process, without Ray")
         sp.add_argument("--allow-mixed", action="store_true", help="add to results of another protocol version")
+        sp.add_argument("--no-reuse", action="store_true",
+                        help="train every run here, even one another protocol under --out has already computed")
         sp.add_argument("--task", action="append", help="only runs on this task spec prefix (repeatable)")
         sp.add_argument("--method", action="append", help="only runs of this method (repeatable)")
         out_arg(sp)

@@ -14,6 +14,7 @@ so parallel workers never fit the same model twice.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -245,6 +246,8 @@ class RunSummary:
     finished: int
     failures: list[tuple[str, str]] = field(default_factory=list)
     seconds: float = 0.0
+    reused: int = 0
+    """Runs taken from another protocol's results (same computation, see ``RunSpec.work_id``)."""
 
 
 class ProtocolMismatchError(ConfigError):
@@ -285,10 +288,44 @@ def select_runs(runs: list[RunSpec], tasks: Iterable[str] = (), methods: Iterabl
             and (not methods or r.method in methods)]
 
 
+def find_shared_results(out: Path, runs: Iterable[RunSpec], exclude: Path | None = None) -> dict[str, Path]:
+    """Result files of other protocols under ``out`` that are the same computation as one of ``runs``.
+
+    Keys are work ids (``RunSpec.work_id``). Files that cannot be read are skipped: they are not reusable,
+    and the protocol that owns them reports them when it is run or reported.
+    """
+    wanted = {r.work_id for r in runs}
+    found: dict[str, Path] = {}
+    if not wanted:
+        return found
+    for path in sorted(Path(out).glob("*/*/runs/*.json")):
+        if exclude is not None and path.parent.parent == exclude:
+            continue
+        try:
+            work_id = RunSpec.from_json(json.loads(path.read_text())["spec"]).work_id
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if work_id in wanted:
+            found.setdefault(work_id, path)
+    return found
+
+
+def reuse_result(spec: RunSpec, source: Path) -> RunResult:
+    """The result at ``source`` relabelled as ``spec``'s, remembering where it was computed."""
+    res = RunResult.load(source)
+    origin = res.reused_from or {"protocol": res.spec.get("protocol"), "profile": res.spec.get("profile"),
+                                 "run_id": res.run_id}
+    return dataclasses.replace(res, run_id=spec.run_id, spec=spec.to_json(), reused_from=origin)
+
+
 def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | None = None,
                  progress: Callable[[Progress], None] | None = None, allow_mixed: bool = False,
-                 tasks: Iterable[str] = (), methods: Iterable[str] = ()) -> RunSummary:
-    """Run every unfinished RunSpec of ``proto`` at ``profile`` (or those on ``tasks``/``methods``)."""
+                 tasks: Iterable[str] = (), methods: Iterable[str] = (), reuse: bool = True) -> RunSummary:
+    """Run every unfinished RunSpec of ``proto`` at ``profile`` (or those on ``tasks``/``methods``).
+
+    With ``reuse``, a run that another protocol under ``out`` has already computed (same work id) is copied
+    from there instead of trained again; its result records ``reused_from``.
+    """
     t0 = time.perf_counter()
     out = Path(out)
     cache = out / "cache"
@@ -298,6 +335,13 @@ def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | 
     run_dir = folder / "runs"
     todo = [r for r in runs if not (run_dir / f"{r.run_id}.json").exists()]
     summary = RunSummary(proto.name, profile, folder, total=len(runs), skipped=len(runs) - len(todo), finished=0)
+    if reuse and todo:
+        shared = find_shared_results(out, todo, exclude=folder)
+        for r in todo:
+            if r.work_id in shared:
+                reuse_result(r, shared[r.work_id]).save(run_dir / f"{r.run_id}.json")
+                summary.reused += 1
+        todo = [r for r in todo if r.work_id not in shared]
     if not todo:
         return summary
     own_executor = executor is None

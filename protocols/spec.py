@@ -88,6 +88,20 @@ class RunSpec:
         return content_hash(self.content())
 
     @property
+    def work_id(self) -> str:
+        """Hash of what the run computes, without the protocol's name.
+
+        Two runs with the same ``work_id`` are the same computation (same task, reward, demos, RL budget and
+        seed), so a result of one protocol stands for the other's: the runner reuses it instead of training again.
+        A run that learns nothing (no demos) does not depend on its fit seed.
+        """
+        d = self.content()
+        d.pop("protocol")
+        if self.demos is None:
+            d["fit_seed"] = 0
+        return content_hash(d)
+
+    @property
     def fit_key(self) -> str:
         """Hash of what fixes the fitted reward model, shared by runs that differ only in RL."""
         return content_hash({"method": self.method, "config": list(self.method_config),
@@ -139,6 +153,8 @@ class RunResult:
     versions: dict[str, str]
     reward_model: dict = field(default_factory=dict)
     host: str = field(default_factory=platform.node)
+    reused_from: dict = field(default_factory=dict)
+    """Where a reused result was computed (``protocol``, ``profile``, ``run_id``); empty when computed here."""
 
     @property
     def final(self) -> dict:

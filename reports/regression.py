@@ -56,7 +56,8 @@ def cells(finals: pd.DataFrame) -> dict[str, list[float]]:
     return out
 
 
-def write_baseline(proto: Protocol, profile: str, finals: pd.DataFrame, versions: dict, path: Path | None = None) -> Path:
+def write_baseline(proto: Protocol, profile: str, finals: pd.DataFrame, versions: dict,
+                   path: Path | None = None) -> Path:
     path = path or baseline_path(proto.name)
     path.parent.mkdir(parents=True, exist_ok=True)
     doc = {"protocol": proto.name, "version": proto.version, "fingerprint": proto.fingerprint(), "profile": profile,

@@ -7,6 +7,7 @@ the paper are listed in the report.
 from __future__ import annotations
 
 import json
+from collections import Counter
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -34,6 +35,15 @@ def _fmt(s: dict, key: str) -> str:
     return f"{s[key]:.2f} [{s[key + '_lo']:.2f}, {s[key + '_hi']:.2f}]"
 
 
+def _reused_note(results: list) -> str:
+    """Which runs were computed by another protocol (the same computation, reused rather than retrained)."""
+    sources = Counter(r.reused_from["protocol"] for r in results if r.reused_from)
+    if not sources:
+        return ""
+    return " " + "; ".join(f"{n} run{'s' if n > 1 else ''} reused from protocol `{p}` (identical computation)"
+                           for p, n in sorted(sources.items())) + "."
+
+
 def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = True) -> Path:
     """Write ``report.md``, ``results.parquet`` and the figures into the protocol's results folder."""
     folder = results_folder(out, proto.name, profile)
@@ -54,7 +64,8 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
     lines = [f"# {proto.name} — profile `{profile}`", "",
              proto.description, "",
              f"Protocol file `{Path(proto.path).name}` version {proto.version} (fingerprint `{proto.fingerprint()}`); "
-             f"{len(results)} of {expected} runs finished; generated {datetime.now(UTC):%Y-%m-%d %H:%M} UTC.", "",
+             f"{len(results)} of {expected} runs finished; generated {datetime.now(UTC):%Y-%m-%d %H:%M} UTC."
+             + _reused_note(results), "",
              f"## Final {metric} (last evaluation)", "",
              f"Profile `{profile}`; n = seeds per cell. Mean and interquartile mean (IQM) over seeds, each with a "
              "95% percentile-bootstrap interval." + (" `paper` = the paper's published number." if published else ""),

@@ -19,7 +19,7 @@ def curves_frame(out: Path, protocol: str, profile: str) -> pd.DataFrame:
         for point in res.curve:
             rows.append({"run_id": res.run_id, "protocol": spec["protocol"], "profile": profile,
                          "task": spec["task"], "method": spec["method"], "seed": spec["seed"],
-                         "n_demos": n_demos, **point})
+                         "n_demos": n_demos, "reused_from": res.reused_from.get("protocol", ""), **point})
     if not rows:
         raise ConfigError(f"no finished runs of {protocol!r} at profile {profile!r} under {out}; "
                           f"run `irlbench run {protocol} --profile {profile} --out {out}` first")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 
@@ -101,3 +102,31 @@ def test_select_runs_by_task_and_method(tmp_path):
     summary = run_protocol(proto, "smoke", tmp_path / "out", SerialExecutor(), methods=["env_reward"],
                            tasks=["toy/reach:point"])
     assert summary.total == 2 and summary.finished == 2
+
+
+def test_a_run_another_protocol_computed_is_reused_not_retrained(tmp_path):
+    out = tmp_path / "out"
+    first = run_protocol(load_protocol(write(tmp_path, TOY)), "smoke", out, SerialExecutor())
+    assert first.finished == 4 and first.reused == 0
+    sources = {r.spec["seed"]: r for r in map(RunResult.load, (out / "toy" / "smoke" / "runs").glob("*.json"))
+               if r.spec["method"] == "env_reward"}
+    # Another protocol whose env_reward runs are the same computation (another name; per-seed fit seeds, which
+    # env_reward, fitting nothing, does not depend on), plus a third seed nobody has computed yet.
+    other = (TOY.replace('name = "toy"', 'name = "toy-env"\nreward_seeds = "per_seed"')
+             .replace('["env_reward", "graphirl"]', '["env_reward"]').replace("seeds = 2", "seeds = 3"))
+    proto = load_protocol(write(tmp_path, other))
+    stages: list[str] = []
+    summary = run_protocol(proto, "smoke", out, SerialExecutor(), progress=lambda p: stages.append(p.stage))
+    assert summary.reused == 2 and summary.finished == 1 and stages == ["fit", "run"]  # seed 2 only
+    copies = {r.spec["seed"]: r for r in map(RunResult.load, (out / "toy-env" / "smoke" / "runs").glob("*.json"))}
+    assert {r.run_id for r in copies.values()} == {r.run_id for r in proto.expand("smoke")}
+    for seed in (0, 1):
+        assert copies[seed].curve == sources[seed].curve and copies[seed].spec["protocol"] == "toy-env"
+        assert copies[seed].reused_from == {"protocol": "toy", "profile": "smoke", "run_id": sources[seed].run_id}
+    assert not copies[2].reused_from
+    # Opting out trains them here; a different RL budget is a different computation and is never reused.
+    shutil.rmtree(out / "toy-env")
+    assert run_protocol(proto, "smoke", out, SerialExecutor(), reuse=False).reused == 0
+    shutil.rmtree(out / "toy-env")
+    longer = load_protocol(write(tmp_path, other.replace("total_steps = 300", "total_steps = 450")))
+    assert run_protocol(longer, "smoke", out, SerialExecutor()).reused == 0
