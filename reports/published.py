@@ -18,3 +18,9 @@ CLAIMS: dict[str, str] = {
              "trend is inconsistent (appendix F).",
     "fig15": "GraphIRL is slightly below the env reward and far above the vision baselines (appendix G).",
 }
+
+ORDERINGS: dict[str, tuple[tuple[str, str, str], ...]] = {
+    # Appendix G: env reward >= GraphIRL > XIRL > TCN on the state Pusher (final success).
+    "fig15": (("env_reward", ">=", "graphirl"), ("graphirl", ">", "xirl"), ("xirl", ">", "tcn")),
+}
+"""The method orderings the paper reports, as ``(a, relation, b)``; reports check ours against them."""

@@ -23,7 +23,8 @@ from reports.figures import (
     embodiment_grid_figure,
     reward_curve_figure,
 )
-from reports.published import CLAIMS, PUBLISHED
+from reports.ordering import check_ordering, ordering_markdown
+from reports.published import CLAIMS, ORDERINGS, PUBLISHED
 from reports.results import curves_frame, finals_frame
 from reports.reward_curves import kendall_tau_on_demos
 from reports.stats import summarize
@@ -80,6 +81,17 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
                      f"| {_fmt(s, 'iqm')} | {g.env_return.mean():.1f} |{paper}")
     if proto.published in CLAIMS or proto.name in CLAIMS:
         lines += ["", f"The paper's claim: {CLAIMS.get(proto.published) or CLAIMS[proto.name]}"]
+    ordering = ORDERINGS.get(proto.published) or ORDERINGS.get(proto.name)
+    if ordering:
+        table = check_ordering(finals, metric, ordering)
+        lines += ["", "## The paper's ordering of methods", "",
+                  f"Final {metric} per method (profile `{profile}`, n = seeds); one-sided Mann–Whitney U over seeds "
+                  "(see `reports/ordering.py` for the verdicts).", "", *ordering_markdown(table, metric)]
+        if (table.verdict == "differs").any():
+            lines += ["", "Where ours differs from the paper, the deviations listed at the end of this report "
+                      "(budgets far below the paper's, our own task and demo renderings, randomly initialised "
+                      "encoders) are the first suspects; no claim about the methods follows from a differing row "
+                      "at this profile."]
     lines += ["", f"![{metric}]({figures[0].name})", ""]
 
     # Reward models of this protocol, read back from the cache, for reward curves and the offline check.

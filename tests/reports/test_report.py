@@ -1,0 +1,31 @@
+"""The markdown report of a protocol: numbers with profile and seeds, the paper's ordering, reused runs."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from protocols.protocol import load_protocol
+from protocols.runner import SerialExecutor, run_protocol
+from reports.report import make_report
+from tests.protocols.test_protocol import TOY, write
+
+
+def test_report_of_a_toy_protocol(tmp_path):
+    out = tmp_path / "out"
+    run_protocol(load_protocol(write(tmp_path, TOY)), "smoke", out, SerialExecutor())
+    # A second protocol that reuses the first one's env_reward runs and is checked against fig15's ordering.
+    other = TOY.replace('name = "toy"', 'name = "toy-fig15"\npublished = "fig15"')
+    proto = load_protocol(write(tmp_path, other))
+    summary = run_protocol(proto, "smoke", out, SerialExecutor())
+    assert summary.reused == 4  # both methods' runs are the same computation as toy's
+    path = make_report(proto, "smoke", out, offline_check=False)
+    text = path.read_text()
+    assert "4 of 4 runs finished" in text and "4 runs reused from protocol `toy`" in text
+    assert "## The paper's ordering of methods" in text
+    assert "| toy/reach:point:standard | env_reward >= graphirl |" in text
+    assert "| toy/reach:point:standard | graphirl > xirl |" in text and "not measured" in text
+    assert "Profile `smoke` scales budgets down: 2 seeds" in text
+    frame = pd.read_parquet(path.parent / "results.parquet")
+    assert set(frame.reused_from) == {"toy"} and set(frame.method) == {"env_reward", "graphirl"}
+    for name in ("success_vs_steps.png", "success_vs_steps.pdf"):
+        assert (path.parent / name).stat().st_size > 0
