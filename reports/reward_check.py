@@ -49,7 +49,7 @@ from methods.registry import get_learner, load_model  # noqa: E402
 from protocols.runner import fit_reward, model_folder  # noqa: E402
 from protocols.spec import DemoSelection, RLConfig, RunSpec  # noqa: E402
 from reports.report import COLORS  # noqa: E402
-from reports.reward_curves import Episode, _SlowedPolicy, rollout  # noqa: E402
+from reports.reward_curves import Episode, SlowedPolicy, rollout  # noqa: E402
 from tasks import get_task  # noqa: E402
 from tasks.demos import DemoRequest, DemoSet, load_or_collect  # noqa: E402
 from tasks.errors import ConfigError, UnknownNameError  # noqa: E402
@@ -187,7 +187,7 @@ def rollouts(spec: str, n: int, views: tuple[str, ...], image_size: int,
     s = seed
     while len(failures) < n and s < seed + 10 * n:
         for factor in SLOW_FACTORS:  # the mildest slowdown that fails on this seed
-            ep = rollout(spec, _SlowedPolicy(task.expert(tspec), factor), s, views, image_size)
+            ep = rollout(spec, SlowedPolicy(task.expert(tspec), factor), s, views, image_size)
             if not ep.success:
                 ep.label = f"failure: expert slowed ×{factor} (seed {s})"
                 failures.append(ep)

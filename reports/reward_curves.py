@@ -24,7 +24,9 @@ class Episode:
     label: str
 
 
-class _SlowedPolicy:
+class SlowedPolicy:
+    """A policy whose actions are ``factor`` × another's: the same expert, moving slower (a worse demo)."""
+
     def __init__(self, policy, factor: float):
         self.policy, self.factor = policy, factor
 
@@ -76,7 +78,7 @@ def example_episodes(spec: str, seed: int = 1000, views: tuple[str, ...] = (), i
         s += 1
     for factor in slow_factors:
         for s in range(seed, seed + 10):
-            ep = rollout(spec, _SlowedPolicy(task.expert(tspec), factor), s, views, image_size)
+            ep = rollout(spec, SlowedPolicy(task.expert(tspec), factor), s, views, image_size)
             if not ep.success:
                 ep.label = f"failure (expert slowed ×{factor}, seed {s})"
                 return [*out, ep]
