@@ -126,6 +126,10 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
     for method, g in timings.groupby("method"):
         lines.append(f"| {method} | {len(g)} | {g.total_s.median():.0f} | {g.rl_s.median():.0f} "
                      f"| {g.eval_s.median():.0f} | {g.env_steps_per_s.median():.0f} |")
+    core_h = timings.total_s.sum() / 3600
+    lines += ["", f"Compute: {core_h:.2f} core-hours for these {len(results)} runs (the sum of their times, reward "
+              f"fitting included), so about {core_h / 2:.1f} h on 2 cores at one run per core, or "
+              f"{core_h / 16:.2f} h on 16; runs reused from another protocol count the time they took there."]
     lines += ["", "## Deviations from the paper's protocol", ""]
     lines += [f"- {d}" for d in proto.deviations]
     prof = proto.profile(profile)

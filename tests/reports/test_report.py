@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pandas as pd
 
 from protocols.protocol import load_protocol
@@ -25,6 +27,8 @@ def test_report_of_a_toy_protocol(tmp_path):
     assert "| toy/reach:point:standard | env_reward >= graphirl |" in text
     assert "| toy/reach:point:standard | graphirl > xirl |" in text and "not measured" in text
     assert "Profile `smoke` scales budgets down: 2 seeds" in text
+    core_s = sum(json.loads(f.read_text())["timings"]["total_s"] for f in (path.parent / "runs").glob("*.json"))
+    assert f"Compute: {core_s / 3600:.2f} core-hours for these 4 runs" in text
     frame = pd.read_parquet(path.parent / "results.parquet")
     assert set(frame.reused_from) == {"toy"} and set(frame.method) == {"env_reward", "graphirl"}
     for name in ("success_vs_steps.png", "success_vs_steps.pdf"):
