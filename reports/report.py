@@ -7,6 +7,7 @@ the paper are listed in the report.
 from __future__ import annotations
 
 import json
+import re
 from collections import Counter
 from datetime import UTC, datetime
 from pathlib import Path
@@ -95,30 +96,38 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
     lines += ["", f"![{metric}]({figures[0].name})", ""]
 
     # Reward models of this protocol, read back from the cache, for reward curves and the offline check.
-    models = {}
+    # One model per (task, method): a protocol over several tasks (fig14) fits each method once per task, and a
+    # model scores only observations of the task it was fitted on.
+    models: dict[tuple[str, str], tuple] = {}
     for res in results:
-        method = res.spec["method"]
-        if res.spec.get("demos") and method not in models:
-            mfolder = Path(out) / "cache" / "models" / f"{method}-{res.reward_model['fit_key']}"
+        key = (res.spec["task"], res.spec["method"])
+        if res.spec.get("demos") and key not in models:
+            mfolder = Path(out) / "cache" / "models" / f"{key[1]}-{res.reward_model['fit_key']}"
             if (mfolder / "model.json").exists():
-                models[method] = (load_model(mfolder), res.spec)
+                models[key] = (load_model(mfolder), res.spec)
     if models and offline_check:
         lines += ["## Offline reward check", "",
                   "Kendall's τ between the learned reward and time on 16 fresh successful demos (seeds disjoint "
                   "from training), and the figure of reward along two successful and one failed episode.", "",
                   "| task | method | demonstrator | τ mean | τ min |", "|---|---|---|---|---|"]
-        for method, (model, spec) in models.items():
+        for (task, method), (model, spec) in models.items():
             demos = spec["demos"]
-            tau = kendall_tau_on_demos(model, spec["task"], demos["demonstrator"], views=tuple(demos["views"]),
+            tau = kendall_tau_on_demos(model, task, demos["demonstrator"], views=tuple(demos["views"]),
                                        image_size=demos["image_size"])
-            lines.append(f"| {spec['task']} | {method} | {demos['demonstrator']} | {tau['tau_mean']:.3f} "
+            lines.append(f"| {task} | {method} | {demos['demonstrator']} | {tau['tau_mean']:.3f} "
                          f"| {tau['tau_min']:.3f} |")
-        first = next(iter(models.values()))[1]
-        vision = any("frames" in get_learner(m).consumes for m in models)
-        rc = reward_curve_figure({m: mv[0] for m, mv in models.items()}, first["task"], folder,
-                                 views=tuple(first["demos"]["views"]) if vision else (),
-                                 image_size=first["demos"]["image_size"])
-        lines += ["", f"![reward curves]({rc[0].name})", ""]
+        tasks = sorted({task for task, _ in models})
+        lines.append("")
+        for task in tasks:
+            of_task = {m: mv for (t, m), mv in models.items() if t == task}
+            first = next(iter(of_task.values()))[1]
+            vision = any("frames" in get_learner(m).consumes for m in of_task)
+            slug = re.sub(r"[^a-z0-9]+", "-", task).strip("-")
+            stem = "reward_curves" if len(tasks) == 1 else f"reward_curves_{slug}"
+            rc = reward_curve_figure({m: mv[0] for m, mv in of_task.items()}, task, folder, stem=stem,
+                                     views=tuple(first["demos"]["views"]) if vision else (),
+                                     image_size=first["demos"]["image_size"])
+            lines += [f"![reward curves, {task}]({rc[0].name})", ""]
 
     timings = pd.DataFrame([{"method": r.spec["method"], **r.timings} for r in results])
     lines += ["## Time", "", f"Median seconds per run (profile `{profile}`), on {results[0].host}:", "",
