@@ -33,3 +33,17 @@ def test_report_of_a_toy_protocol(tmp_path):
     assert set(frame.reused_from) == {"toy"} and set(frame.method) == {"env_reward", "graphirl"}
     for name in ("success_vs_steps.png", "success_vs_steps.pdf"):
         assert (path.parent / name).stat().st_size > 0
+
+
+def test_a_report_over_two_tasks_checks_each_tasks_models_on_that_task(tmp_path):
+    out = tmp_path / "out"
+    text = TOY.replace('name = "toy"', 'name = "toy-two"').replace(
+        'tasks = ["toy/reach"]', 'tasks = ["toy/reach:point", "toy/reach:slow"]')
+    proto = load_protocol(write(tmp_path, text))
+    run_protocol(proto, "smoke", out, SerialExecutor())
+    report = make_report(proto, "smoke", out).read_text()
+    for task in ("toy/reach:point:standard", "toy/reach:slow:standard"):
+        slug = task.replace("/", "-").replace(":", "-")
+        assert f"| {task} | graphirl |" in report
+        assert f"![reward curves, {task}](reward_curves_{slug}.png)" in report
+        assert (out / "toy-two" / "smoke" / f"reward_curves_{slug}.pdf").stat().st_size > 0
