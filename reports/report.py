@@ -96,30 +96,37 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
     lines += ["", f"![{metric}]({figures[0].name})", ""]
 
     # Reward models of this protocol, read back from the cache, for reward curves and the offline check.
-    # One model per (task, method): a protocol over several tasks (fig14) fits each method once per task, and a
-    # model scores only observations of the task it was fitted on.
-    models: dict[tuple[str, str], tuple] = {}
+    # One model per (task, method, demo count): a protocol over several tasks (fig14) fits each method once per task
+    # and demo count, and a model scores only observations of the task it was fitted on.
+    models: dict[tuple[str, str, int], tuple] = {}
     for res in results:
-        key = (res.spec["task"], res.spec["method"])
-        if res.spec.get("demos") and key not in models:
+        if not res.spec.get("demos"):
+            continue
+        key = (res.spec["task"], res.spec["method"], int(res.spec["demos"]["n"]))
+        if key not in models:
             mfolder = Path(out) / "cache" / "models" / f"{key[1]}-{res.reward_model['fit_key']}"
             if (mfolder / "model.json").exists():
                 models[key] = (load_model(mfolder), res.spec)
     if models and offline_check:
         lines += ["## Offline reward check", "",
                   "Kendall's τ between the learned reward and time on 16 fresh successful demos (seeds disjoint "
-                  "from training), and the figure of reward along two successful and one failed episode.", "",
-                  "| task | method | demonstrator | τ mean | τ min |", "|---|---|---|---|---|"]
-        for (task, method), (model, spec) in models.items():
+                  "from training), one row per fitted reward (the first fit seed of each task, method and demo "
+                  "count), and the figure of reward along two successful and one failed episode (per method, the "
+                  "reward fitted on the most demos).", "",
+                  "| task | method | demos | demonstrator | τ mean | τ min |", "|---|---|---|---|---|---|"]
+        for (task, method, n), (model, spec) in sorted(models.items()):
             demos = spec["demos"]
             tau = kendall_tau_on_demos(model, task, demos["demonstrator"], views=tuple(demos["views"]),
                                        image_size=demos["image_size"])
-            lines.append(f"| {task} | {method} | {demos['demonstrator']} | {tau['tau_mean']:.3f} "
+            lines.append(f"| {task} | {method} | {n} | {demos['demonstrator']} | {tau['tau_mean']:.3f} "
                          f"| {tau['tau_min']:.3f} |")
-        tasks = sorted({task for task, _ in models})
+        tasks = sorted({task for task, _, _ in models})
         lines.append("")
         for task in tasks:
-            of_task = {m: mv for (t, m), mv in models.items() if t == task}
+            of_task: dict[str, tuple] = {}
+            for (t, m, _n), mv in sorted(models.items()):  # ascending demo count: the last one kept is the largest
+                if t == task:
+                    of_task[m] = mv
             first = next(iter(of_task.values()))[1]
             vision = any("frames" in get_learner(m).consumes for m in of_task)
             slug = re.sub(r"[^a-z0-9]+", "-", task).strip("-")

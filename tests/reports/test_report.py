@@ -38,12 +38,14 @@ def test_report_of_a_toy_protocol(tmp_path):
 def test_a_report_over_two_tasks_checks_each_tasks_models_on_that_task(tmp_path):
     out = tmp_path / "out"
     text = TOY.replace('name = "toy"', 'name = "toy-two"').replace(
-        'tasks = ["toy/reach"]', 'tasks = ["toy/reach:point", "toy/reach:slow"]')
+        'tasks = ["toy/reach"]', 'tasks = ["toy/reach:point", "toy/reach:slow"]').replace(
+        'demonstrator = "scripted"', 'demonstrator = "scripted"\nfractions = [0.5, 1.0]')
     proto = load_protocol(write(tmp_path, text))
     run_protocol(proto, "smoke", out, SerialExecutor())
     report = make_report(proto, "smoke", out).read_text()
     for task in ("toy/reach:point:standard", "toy/reach:slow:standard"):
         slug = task.replace("/", "-").replace(":", "-")
-        assert f"| {task} | graphirl |" in report
+        for n in (3, 6):  # one offline check per fitted reward: each task and demo count
+            assert f"| {task} | graphirl | {n} | scripted |" in report
         assert f"![reward curves, {task}](reward_curves_{slug}.png)" in report
         assert (out / "toy-two" / "smoke" / f"reward_curves_{slug}.pdf").stat().st_size > 0
