@@ -4,6 +4,10 @@
 Mann–Whitney U test of a > b over seeds gives p < α. ``a >= b`` holds unless b's mean is above a's;
 it *differs significantly* only when the test of b > a gives p < α. With 5 seeds per method the
 smallest attainable p is 1/252, so α = 0.05 needs a clear separation of the seeds.
+
+A pair whose two means both lie below ``FLOOR`` (success or score in [0, 1]) is *at the floor*: the
+budget has not taken either method off zero, so the row tests nothing and says so rather than
+"holds" or "differs".
 """
 
 from __future__ import annotations
@@ -13,6 +17,8 @@ import pandas as pd
 from scipy.stats import mannwhitneyu
 
 ALPHA = 0.05
+FLOOR = 0.05
+AT_FLOOR = f"both at the floor (< {FLOOR:g}): not testable"
 
 
 def _p_greater(x: np.ndarray, y: np.ndarray) -> float:
@@ -24,8 +30,11 @@ def _p_greater(x: np.ndarray, y: np.ndarray) -> float:
     return float(mannwhitneyu(x, y, alternative="greater").pvalue)
 
 
-def check_ordering(finals: pd.DataFrame, metric: str, ordering) -> pd.DataFrame:
-    """``finals``: one row per run with columns task, method, ``metric``. ``ordering``: ``(a, rel, b)`` triples."""
+def check_ordering(finals: pd.DataFrame, metric: str, ordering, floor: float = FLOOR) -> pd.DataFrame:
+    """``finals``: one row per run with columns task, method, ``metric``. ``ordering``: ``(a, rel, b)`` triples.
+
+    Pairs with both means below ``floor`` get the verdict ``AT_FLOOR`` (their p-value is still reported).
+    """
     rows = []
     for task, g in finals.groupby("task"):
         for a, rel, b in ordering:
@@ -48,6 +57,8 @@ def check_ordering(finals: pd.DataFrame, metric: str, ordering) -> pd.DataFrame:
                 differs = row["mean_b"] > row["mean_a"]
                 row.update(p_value=p, verdict=("differs" if p < ALPHA else "holds within noise") if differs
                            else "holds")
+            if len(xa) and len(xb) and max(row["mean_a"], row["mean_b"]) < floor:
+                row["verdict"] = f"both at the floor (< {floor:g}): not testable"
             rows.append(row)
     return pd.DataFrame(rows)
 

@@ -24,7 +24,7 @@ from reports.figures import (
     embodiment_grid_figure,
     reward_curve_figure,
 )
-from reports.ordering import check_ordering, ordering_markdown
+from reports.ordering import AT_FLOOR, FLOOR, check_ordering, ordering_markdown
 from reports.published import CLAIMS, ORDERINGS, PUBLISHED
 from reports.results import curves_frame, finals_frame
 from reports.reward_curves import kendall_tau_on_demos
@@ -93,6 +93,11 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
                       "(budgets far below the paper's, our own task and demo renderings, randomly initialised "
                       "encoders) are the first suspects; no claim about the methods follows from a differing row "
                       "at this profile."]
+        if (table.verdict == AT_FLOOR).any():
+            lines += ["", f"A row *at the floor* has both methods' mean final {metric} below {FLOOR:g}: at this "
+                      "profile's budget (the env steps column above) neither method has been taken off zero, so "
+                      "the row neither supports nor contradicts the paper; the budgets are in the deviations "
+                      "below, and the offline reward check is this profile's evidence on the rewards themselves."]
     lines += ["", f"![{metric}]({figures[0].name})", ""]
 
     # Reward models of this protocol, read back from the cache, for reward curves and the offline check.

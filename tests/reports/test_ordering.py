@@ -5,7 +5,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from reports.ordering import check_ordering, ordering_markdown
+from reports.ordering import AT_FLOOR, check_ordering, ordering_markdown
 from reports.published import ORDERINGS
 
 
@@ -26,13 +26,26 @@ def test_ordering_verdicts():
 
 
 def test_ties_and_noise_are_not_called_significant():
-    finals = _finals({"env_reward": [0.0] * 5, "graphirl": [0.0] * 5, "xirl": [0.0, 0.0, 0.2, 0.0, 0.0],
-                      "tcn": [0.0] * 5})
+    finals = _finals({"env_reward": [0.5] * 5, "graphirl": [0.5] * 5, "xirl": [0.5, 0.5, 0.7, 0.5, 0.5],
+                      "tcn": [0.5] * 5})
     t = check_ordering(finals, "success", ORDERINGS["fig15"]).set_index("claim")
     assert t.loc["env_reward >= graphirl", "verdict"] == "holds"
     assert t.loc["env_reward >= graphirl", "p_value"] == 1.0
     assert t.loc["graphirl > xirl", "verdict"] == "differs"
     assert t.loc["xirl > tcn", "verdict"] == "holds, not significant"
+
+
+def test_pairs_at_the_floor_are_not_testable():
+    # fig15 at small: nothing is off zero at 40k steps; one lucky seed must not read as "holds" or "differs".
+    finals = _finals({"env_reward": [0.0, 0.0, 0.02, 0.0, 0.0], "graphirl": [0.04, 0.0, 0.06, 0.0, 0.02],
+                      "xirl": [0.0] * 5, "tcn": [0.3, 0.4, 0.2, 0.3, 0.5]})
+    t = check_ordering(finals, "success", ORDERINGS["fig15"]).set_index("claim")
+    assert t.loc["env_reward >= graphirl", "verdict"] == AT_FLOOR
+    assert t.loc["graphirl > xirl", "verdict"] == AT_FLOOR
+    assert 0 < t.loc["graphirl > xirl", "p_value"] < 1  # the test is still run and shown
+    assert t.loc["xirl > tcn", "verdict"] == "differs"  # one method off the floor: a real comparison
+    low_floor = check_ordering(finals, "success", ORDERINGS["fig15"], floor=0.01).set_index("claim")
+    assert low_floor.loc["graphirl > xirl", "verdict"].startswith("holds")
 
 
 def test_missing_method_and_bad_relation():
