@@ -2,7 +2,8 @@
 
 Its own sub-package because it is its own scene (an end effector over a small table pushing a
 puck, in RLV's coordinates), not the xArm tabletop; it borrows the xArm package's generic pieces
-(camera projection, offscreen views, the demonstrator's hand and its pushing motion). Modules:
+(camera projection, offscreen views, the demonstrator's hand and its pushing motion, the task
+wrapper and the robot demo's recording loop). Modules:
 ``state_pusher`` (scene, env, expert, demonstrators, task). Importing this package loads nothing
 heavy.
 """

@@ -27,14 +27,14 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 
-from tasks.base import Task, TaskSpec
 from tasks.demos import Trajectory
 from tasks.errors import ShapeError
 from tasks.xarm.camera import Projector, cube_corners, geom_box_corners, local_box_corners
 from tasks.xarm.hand import HandScene, demo_steps, disc, draw_style, push_path, rounded, yaw_quat, z_quat
 from tasks.xarm.push import unstable_reason
-from tasks.xarm.render import ViewRenderer
+from tasks.xarm.render import ViewRenderer, ViewsEnv
 from tasks.xarm.scene import SceneStyle, hand_body_xml
+from tasks.xarm.task import MujocoTask, empty_frames, record_expert_demo
 
 GYM_ID = "irlbench/StatePusher-v0"
 EPISODE_STEPS = 100
@@ -229,7 +229,7 @@ def l1(a: np.ndarray, b: np.ndarray) -> float:
     return abs(float(a[0]) - float(b[0])) + abs(float(a[1]) - float(b[1]))
 
 
-class StatePusherEnv(gym.Env):
+class StatePusherEnv(ViewsEnv):
     """State Pusher: push a puck to within 3 cm (L1) of a randomised goal with a planar end effector.
 
     ## Description
@@ -342,18 +342,7 @@ class StatePusherEnv(gym.Env):
     objects: tuple[str, ...] = ("effector", "puck", "goal")
 
     def __init__(self, render_mode: str | None = None, frame_views: Sequence[str] = (), image_size: int = 84):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"unsupported render_mode {render_mode!r}; supported: rgb_array or None")
-        frame_views = tuple(frame_views)
-        for v in frame_views:
-            if v not in self.views:
-                raise ValueError(f"unknown camera view {v!r}; known: {', '.join(self.views)}")
-        if int(image_size) < 1:
-            raise ValueError(f"image_size must be a positive integer, got {image_size!r}")
-        self.render_mode = render_mode
-        self.frame_views = frame_views
-        self.image_size = int(image_size)
-
+        self._init_views(render_mode, frame_views, image_size)
         self.model = mujoco.MjModel.from_xml_string(build_pusher_xml())
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -438,14 +427,6 @@ class StatePusherEnv(gym.Env):
         reward = 1.0 if indicator else 0.0
         return obs, reward, False, False, self._info(reward)
 
-    def render(self) -> np.ndarray | None:
-        if self.render_mode != "rgb_array":
-            return None
-        return self.render_views(("third_person",), self.image_size)[0]
-
-    def close(self) -> None:
-        self._views.close()
-
     # --- task helpers ----------------------------------------------------------------------------
 
     def boxes(self) -> np.ndarray:
@@ -461,13 +442,6 @@ class StatePusherEnv(gym.Env):
         out[:2, 2:] = uv.max(axis=1)
         out[2] = self._goal_box
         return out
-
-    def render_views(self, views: Sequence[str], size: int) -> np.ndarray:
-        """(V, size, size, 3) uint8 renders of the current state, rows top-down."""
-        for v in views:
-            if v not in self.views:
-                raise ValueError(f"unknown camera view {v!r}; known: {', '.join(self.views)}")
-        return self._views.render(self.data, tuple(views), int(size))
 
     def set_goal(self, xy: Sequence[float]) -> None:
         """Move the goal marker to ``xy`` (the next step's distance and boxes use it)."""
@@ -493,10 +467,6 @@ class StatePusherEnv(gym.Env):
     @property
     def goal_pos(self) -> np.ndarray:
         return self.data.mocap_pos[self._goal].copy()
-
-    @property
-    def projector(self) -> Projector:
-        return self._projector
 
     # --- internals -------------------------------------------------------------------------------
 
@@ -641,10 +611,6 @@ def _segment_near(p: np.ndarray, q: np.ndarray, c: np.ndarray, r: float) -> bool
 # --- demonstrators -----------------------------------------------------------------------------
 
 
-def _empty_frames(steps: int, size: int) -> np.ndarray:
-    return np.zeros((steps, 0, size, size, 3), dtype=np.uint8)
-
-
 def _states(hand: np.ndarray, puck: np.ndarray, goal: np.ndarray) -> np.ndarray:
     T = len(hand)
     states = np.zeros((T, 7), dtype=np.float32)
@@ -682,7 +648,7 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
     try:
         boxes = np.empty((T, 3, 4), dtype=np.float32)
         frames = np.empty((T, len(views), image_size, image_size, 3), dtype=np.uint8) if views \
-            else _empty_frames(T, image_size)
+            else empty_frames(T, image_size)
         scene.set_body("goal", np.array([goal[0], goal[1], 0.0]))
         for t in range(T):
             scene.set_body("hand", palm[t], yaw_quat(path["hand_yaw"][t]))
@@ -718,44 +684,18 @@ def record_effector_demo(env: StatePusherEnv, seed: int, views: tuple[str, ...] 
     expert = StatePusherExpert(speed=speed, push_depth=depth)
     obs, info = env.reset(seed=int(seed))
     expert.reset(env)
-
-    def frame() -> np.ndarray:
-        return env.render_views(views, image_size) if views else np.zeros((0, image_size, image_size, 3), np.uint8)
-
-    states, boxes, frames, actions, rewards = [obs], [info["boxes"]], [frame()], [], []
-    scores = [float(info["score"])]
-    done_at = 0 if info["success"] else None
-    while len(states) < DEMO_MAX_ROBOT_STEPS:
-        a = np.clip(expert.act(obs), -1.0, 1.0)
-        obs, reward, _, _, info = env.step(a)
-        if info["unstable"]:
-            break
-        states.append(obs)
-        boxes.append(info["boxes"])
-        frames.append(frame())
-        actions.append(a)
-        rewards.append(reward)
-        scores.append(float(info["score"]))
-        if done_at is None and info["success"]:
-            done_at = len(states)
-        if done_at is not None and len(states) >= max(done_at + hold, 10):
-            break
-    T = len(states)
-    return Trajectory(
-        frames=np.stack(frames) if views else _empty_frames(T, image_size),
-        boxes=np.stack(boxes).astype(np.float32), states=np.stack(states).astype(np.float32),
-        actions=np.stack(actions).astype(np.float32), env_rewards=np.asarray(rewards, dtype=np.float32),
-        scores=np.asarray(scores, dtype=np.float32), success=bool(scores[-1] > 0), spec=spec,
-        demonstrator="effector", seed=int(seed),
-        meta={"speed": round(speed, 4), "push_depth": round(depth, 4), "duration_s": round(T * CONTROL_DT, 4),
-              "fps": round(1 / CONTROL_DT),
-              "goal_xy": rounded(obs[5:7]), "scene": "effector"})
+    traj = record_expert_demo(env, expert, obs, info, views, image_size, spec=spec, demonstrator="effector",
+                              seed=seed, hold=hold, max_steps=DEMO_MAX_ROBOT_STEPS)
+    T = len(traj)
+    traj.meta = {"speed": round(speed, 4), "push_depth": round(depth, 4), "duration_s": round(T * CONTROL_DT, 4),
+                 "fps": round(1 / CONTROL_DT), "goal_xy": rounded(traj.states[-1, 5:7]), "scene": "effector"}
+    return traj
 
 
 # --- task ----------------------------------------------------------------------------------------
 
 
-class StatePusherTask(Task):
+class StatePusherTask(MujocoTask):
     """The state Pusher (RLV; GraphIRL appendix G): RL on the planar end effector; demos from a hand or the expert."""
 
     name = "mujoco/state-pusher"
@@ -767,31 +707,8 @@ class StatePusherTask(Task):
     full_demo_count = 198
     """GraphIRL trains on RLV's human pushing videos, "similar to Push" (appendix G): Push's 198."""
     episode_steps = EPISODE_STEPS
-
-    def __init__(self) -> None:
-        self._demo_env: StatePusherEnv | None = None
-
-    def gym_id(self, spec: TaskSpec | str) -> str:
-        self.resolve(spec)
-        return GYM_ID
-
-    def make_env(self, spec: TaskSpec | str, *, frame_views: tuple[str, ...] = (), image_size: int = 84,
-                 **kwargs: Any) -> gym.Env:
-        self.resolve(spec)
-        return make_state_pusher_env(frame_views=self.check_views(tuple(frame_views)), image_size=image_size,
-                                     **kwargs)
-
-    def expert(self, spec: TaskSpec | str) -> StatePusherExpert:
-        self.resolve(spec)
-        return StatePusherExpert()
-
-    def record_demo(self, spec: TaskSpec | str, demonstrator: str, seed: int, *, views: tuple[str, ...] = (),
-                    image_size: int = 84) -> Trajectory:
-        spec = self.resolve(spec)
-        demonstrator = self.check_demonstrator(demonstrator)
-        views = self.check_views(tuple(views))
-        if demonstrator == "hand":
-            return record_hand_demo(seed, views, image_size, spec=str(spec))
-        if self._demo_env is None:
-            self._demo_env = StatePusherEnv()
-        return record_effector_demo(self._demo_env, seed, views, image_size, spec=str(spec))
+    gym_name = GYM_ID
+    env_class = StatePusherEnv
+    expert_class = StatePusherExpert
+    record_hand = staticmethod(record_hand_demo)
+    record_robot = staticmethod(record_effector_demo)

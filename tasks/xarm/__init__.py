@@ -1,9 +1,11 @@
 """xArm tabletop tasks: GraphIRL's Reach, Push and Peg in Box.
 
 Modules: ``scene`` (the MJCF builder, one per task's objects), ``kinematics`` (IK for resets),
-``camera`` (projection to normalised image boxes), ``render`` (offscreen views), ``hand`` (the
-robot-free human-hand scene and the demonstrators' scripted motion), ``reach``, ``push`` (also
-the contact tasks' shared :class:`~tasks.xarm.push.ArmTaskEnv`) and ``peg_in_box`` (env, expert,
+``camera`` (projection to normalised image boxes), ``render`` (offscreen views, and the envs'
+shared camera side :class:`~tasks.xarm.render.ViewsEnv`), ``hand`` (the robot-free human-hand
+scene and the demonstrators' scripted motion), ``task`` (the Task wrapper and the robot
+demonstrators' recording loop every MuJoCo task shares), ``reach``, ``push`` (also the contact
+tasks' shared :class:`~tasks.xarm.push.ArmTaskEnv`) and ``peg_in_box`` (env, expert,
 demonstrators, task each). Importing this package loads nothing heavy; the task modules import MuJoCo.
 """
 

@@ -17,7 +17,6 @@ import mujoco
 import numpy as np
 from gymnasium.wrappers import TimeLimit
 
-from tasks.base import Task, TaskSpec
 from tasks.demos import Trajectory
 from tasks.xarm.camera import geom_box_corners, local_box_corners
 from tasks.xarm.hand import HandScene, _segment, demo_steps, draw_style, rounded, yaw_quat, z_quat
@@ -43,6 +42,7 @@ from tasks.xarm.scene import (
     PEG_HALF_HEIGHT,
     PEG_SHAPES,
 )
+from tasks.xarm.task import MujocoTask, empty_frames
 
 GYM_ID = "irlbench/XArmPegInBox-v0"
 EPISODE_STEPS = 50
@@ -463,10 +463,6 @@ class PegInBoxExpert:
 # --- demonstrators -----------------------------------------------------------------------------
 
 
-def _empty_frames(steps: int, size: int) -> np.ndarray:
-    return np.zeros((steps, 0, size, size, 3), dtype=np.uint8)
-
-
 def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 84,
                      spec: str = "xarm/peg-in-box:xarm:standard") -> Trajectory:
     """One human-hand demonstration of Peg in Box (robot-free scene, visuals and motion drawn from ``seed``).
@@ -525,7 +521,7 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
     try:
         boxes = np.empty((T, 2, 4), dtype=np.float32)
         frames = np.empty((T, len(views), image_size, image_size, 3), dtype=np.uint8) if views \
-            else _empty_frames(T, image_size)
+            else empty_frames(T, image_size)
         scene.set_body("box", np.array([box[0], box[1], BOX_BASE_Z]))
         for t in range(T):
             scene.set_body("hand", palm[t], yaw_quat(hand_yaw[t]))
@@ -565,10 +561,20 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
                       demonstrator="hand", seed=int(seed), meta=meta)
 
 
+def record_xarm_demo(env: PegInBoxEnv, seed: int, views: tuple[str, ...] = (), image_size: int = 84,
+                     spec: str = "xarm/peg-in-box:xarm:standard") -> Trajectory:
+    """One robot demonstration of Peg in Box: the expert at a pace drawn from the seed (``record_robot_demo``)."""
+    # A per-episode pace, so robot demos vary in length as human ones do.
+    speed, accel = np.random.default_rng([seed, 2]).uniform((0.12, 0.03), (0.45, 0.1)).tolist()
+    return record_robot_demo(env, PegInBoxExpert(speed=speed, accel=accel), seed, views, image_size,
+                             spec, {"speed": round(speed, 4), "accel": round(accel, 4), "object": "cylinder"},
+                             max_steps=400, hold=(10, 40))
+
+
 # --- task ----------------------------------------------------------------------------------------
 
 
-class PegInBoxTask(Task):
+class PegInBoxTask(MujocoTask):
     """xArm Peg in Box (GraphIRL): RL on the xArm; demos from a human hand or the robot expert."""
 
     name = "xarm/peg-in-box"
@@ -579,34 +585,8 @@ class PegInBoxTask(Task):
     objects = ("peg", "box")
     full_demo_count = 162
     episode_steps = EPISODE_STEPS
-
-    def __init__(self) -> None:
-        self._demo_env: PegInBoxEnv | None = None
-
-    def gym_id(self, spec: TaskSpec | str) -> str:
-        self.resolve(spec)
-        return GYM_ID
-
-    def make_env(self, spec: TaskSpec | str, *, frame_views: tuple[str, ...] = (), image_size: int = 84,
-                 **kwargs: Any) -> gym.Env:
-        self.resolve(spec)
-        return make_peg_in_box_env(frame_views=self.check_views(tuple(frame_views)), image_size=image_size, **kwargs)
-
-    def expert(self, spec: TaskSpec | str) -> PegInBoxExpert:
-        self.resolve(spec)
-        return PegInBoxExpert()
-
-    def record_demo(self, spec: TaskSpec | str, demonstrator: str, seed: int, *, views: tuple[str, ...] = (),
-                    image_size: int = 84) -> Trajectory:
-        spec = self.resolve(spec)
-        demonstrator = self.check_demonstrator(demonstrator)
-        views = self.check_views(tuple(views))
-        if demonstrator == "hand":
-            return record_hand_demo(seed, views, image_size, spec=str(spec))
-        if self._demo_env is None:  # one env (and its renderers) for all robot demos of this task object
-            self._demo_env = PegInBoxEnv()
-        # A per-episode pace, so robot demos vary in length as human ones do.
-        speed, accel = np.random.default_rng([seed, 2]).uniform((0.12, 0.03), (0.45, 0.1)).tolist()
-        return record_robot_demo(self._demo_env, PegInBoxExpert(speed=speed, accel=accel), seed, views, image_size,
-                                 str(spec), {"speed": round(speed, 4), "accel": round(accel, 4), "object": "cylinder"},
-                                 max_steps=400, hold=(10, 40))
+    gym_name = GYM_ID
+    env_class = PegInBoxEnv
+    expert_class = PegInBoxExpert
+    record_hand = staticmethod(record_hand_demo)
+    record_robot = staticmethod(record_xarm_demo)

@@ -5,7 +5,8 @@ demonstrators (``hand``: a human-like hand pushing the cube in a robot-free scen
 visuals; ``xarm``: the expert on the robot) and the task object (:class:`PushTask`). It also holds
 the machinery Push and Peg in Box share: :class:`ArmTaskEnv` (the mocap-driven arm with contacts,
 action checks, workspace limits, instability handling, boxes and views) and
-:func:`record_robot_demo`.
+:func:`record_robot_demo` (their robot demonstrator's episode, on the loop of
+:func:`tasks.xarm.task.record_expert_demo`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 
-from tasks.base import Task, TaskSpec
 from tasks.demos import Trajectory
 from tasks.errors import ShapeError
 from tasks.xarm.camera import Projector, geom_box_corners, local_box_corners
@@ -39,7 +39,7 @@ from tasks.xarm.reach import (
     WORKSPACE_LOW,
     goal_distance,
 )
-from tasks.xarm.render import ViewRenderer
+from tasks.xarm.render import ViewRenderer, ViewsEnv
 from tasks.xarm.scene import (
     CUBE_HALF,
     EE_QUAT,
@@ -50,6 +50,7 @@ from tasks.xarm.scene import (
     SceneOptions,
     build_scene_xml,
 )
+from tasks.xarm.task import MujocoTask, empty_frames, record_expert_demo
 
 GYM_ID = "irlbench/XArmPush-v0"
 EPISODE_STEPS = 50
@@ -124,7 +125,7 @@ def push_reward(distance: float, action: np.ndarray) -> float:
     return round(-3.0 * distance - 0.5 * float(action[0] * action[0] + action[1] * action[1]), 4)
 
 
-class ArmTaskEnv(gym.Env):
+class ArmTaskEnv(ViewsEnv):
     """Shared machinery of the xArm contact tasks (Push, Peg in Box); not an env by itself.
 
     Subclasses set the class attributes, build their observation in ``_observe`` and their
@@ -142,18 +143,7 @@ class ArmTaskEnv(gym.Env):
     workspace_high: ClassVar[np.ndarray] = WORKSPACE_HIGH
 
     def __init__(self, render_mode: str | None = None, frame_views: Sequence[str] = (), image_size: int = 84):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"unsupported render_mode {render_mode!r}; supported: rgb_array or None")
-        frame_views = tuple(frame_views)
-        for v in frame_views:
-            if v not in self.views:
-                raise ValueError(f"unknown camera view {v!r}; known: {', '.join(self.views)}")
-        if int(image_size) < 1:
-            raise ValueError(f"image_size must be a positive integer, got {image_size!r}")
-        self.render_mode = render_mode
-        self.frame_views = frame_views
-        self.image_size = int(image_size)
-
+        self._init_views(render_mode, frame_views, image_size)
         self.model = mujoco.MjModel.from_xml_string(build_scene_xml(SceneOptions(agent="xarm", task=self.scene_task)))
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -173,16 +163,6 @@ class ArmTaskEnv(gym.Env):
         self._last_info: dict[str, Any] = {}
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.action_dim,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.obs_dim,), dtype=np.float32)
-
-    # --- gymnasium API ---------------------------------------------------------------------------
-
-    def render(self) -> np.ndarray | None:
-        if self.render_mode != "rgb_array":
-            return None
-        return self.render_views(("third_person",), self.image_size)[0]
-
-    def close(self) -> None:
-        self._views.close()
 
     # --- helpers for subclasses ------------------------------------------------------------------
 
@@ -265,13 +245,6 @@ class ArmTaskEnv(gym.Env):
         self._last_info = info
         return info
 
-    def render_views(self, views: Sequence[str], size: int) -> np.ndarray:
-        """(V, size, size, 3) uint8 renders of the current state, rows top-down."""
-        for v in views:
-            if v not in self.views:
-                raise ValueError(f"unknown camera view {v!r}; known: {', '.join(self.views)}")
-        return self._views.render(self.data, tuple(views), int(size))
-
     @property
     def effector_pos(self) -> np.ndarray:
         """World position (3,) of the tool-centre point (site ``grasp``)."""
@@ -281,11 +254,6 @@ class ArmTaskEnv(gym.Env):
     def mocap_pos(self) -> np.ndarray:
         """World position (3,) of the mocap target of link7."""
         return self.data.mocap_pos[self._mocap].copy()
-
-    @property
-    def projector(self) -> Projector:
-        """The third-person camera projection the boxes use."""
-        return self._projector
 
     @staticmethod
     def _vec(value: Sequence[float], n: int, what: str) -> np.ndarray:
@@ -722,10 +690,6 @@ def _hits_rect(p: np.ndarray, q: np.ndarray, centre: np.ndarray, half: np.ndarra
 # --- demonstrators -----------------------------------------------------------------------------
 
 
-def _empty_frames(steps: int, size: int) -> np.ndarray:
-    return np.zeros((steps, 0, size, size, 3), dtype=np.uint8)
-
-
 def record_robot_demo(env: ArmTaskEnv, expert: Any, seed: int, views: tuple[str, ...], image_size: int, spec: str,
                       meta: dict[str, Any], max_steps: int = DEMO_MAX_ROBOT_STEPS,
                       hold: tuple[int, int] = (2, 6)) -> Trajectory:
@@ -739,36 +703,22 @@ def record_robot_demo(env: ArmTaskEnv, expert: Any, seed: int, views: tuple[str,
     hold = int(rng.integers(*hold))
     obs, info = env.reset(seed=int(seed))
     expert.reset(env)
+    traj = record_expert_demo(env, expert, obs, info, views, image_size, spec=spec, demonstrator="xarm", seed=seed,
+                              hold=hold, max_steps=max_steps)
+    T = len(traj)
+    traj.meta = {**meta, "duration_s": round(T * env.control_dt, 4), "fps": round(1 / env.control_dt), "scene": "xarm"}
+    return traj
 
-    def frame() -> np.ndarray:
-        return env.render_views(views, image_size) if views else np.zeros((0, image_size, image_size, 3), np.uint8)
 
-    states, boxes, frames, actions, rewards = [obs], [info["boxes"]], [frame()], [], []
-    scores = [float(info["score"])]
-    done_at = 0 if info["success"] else None
-    while len(states) < max_steps:
-        a = np.clip(expert.act(obs), -1.0, 1.0)
-        obs, reward, _, truncated, info = env.step(a)
-        if info["unstable"]:
-            break
-        states.append(obs)
-        boxes.append(info["boxes"])
-        frames.append(frame())
-        actions.append(a)
-        rewards.append(reward)
-        scores.append(float(info["score"]))
-        if done_at is None and info["success"]:
-            done_at = len(states)
-        if done_at is not None and len(states) >= max(done_at + hold, 10):
-            break
-    T = len(states)
-    return Trajectory(
-        frames=np.stack(frames) if views else _empty_frames(T, image_size),
-        boxes=np.stack(boxes).astype(np.float32), states=np.stack(states).astype(np.float32),
-        actions=np.stack(actions).astype(np.float32), env_rewards=np.asarray(rewards, dtype=np.float32),
-        scores=np.asarray(scores, dtype=np.float32), success=bool(scores[-1] > 0), spec=spec,
-        demonstrator="xarm", seed=int(seed),
-        meta={**meta, "duration_s": round(T * env.control_dt, 4), "fps": round(1 / env.control_dt), "scene": "xarm"})
+def record_xarm_demo(env: PushEnv, seed: int, views: tuple[str, ...] = (), image_size: int = 84,
+                     spec: str = "xarm/push:xarm:standard") -> Trajectory:
+    """One robot demonstration of Push: the expert at a pace drawn from the seed (``record_robot_demo``)."""
+    # A per-episode pace, so robot demos vary in length as human ones do.
+    speed, push_speed = np.random.default_rng([seed, 2]).uniform((0.3, 0.12), (0.8, 0.35)).tolist()
+    expert = PushExpert(speed=speed, push_speed=push_speed)
+    return record_robot_demo(env, expert, seed, views, image_size, spec,
+                             {"speed": round(speed, 4), "push_speed": round(push_speed, 4),
+                              "goal_marker": "red_cylinder"}, hold=(3, 12))
 
 
 def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 84,
@@ -798,7 +748,7 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
     try:
         boxes = np.empty((T, 3, 4), dtype=np.float32)
         frames = np.empty((T, len(views), image_size, image_size, 3), dtype=np.uint8) if views \
-            else _empty_frames(T, image_size)
+            else empty_frames(T, image_size)
         scene.set_body("goal", goal)
         for t in range(T):
             scene.set_body("hand", palm[t], yaw_quat(path["hand_yaw"][t]))
@@ -841,7 +791,7 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
 # --- task ----------------------------------------------------------------------------------------
 
 
-class PushTask(Task):
+class PushTask(MujocoTask):
     """xArm Push (GraphIRL): RL on the xArm; demos from a human hand or the robot expert."""
 
     name = "xarm/push"
@@ -852,36 +802,8 @@ class PushTask(Task):
     objects = ("effector", "object", "goal")
     full_demo_count = 198
     episode_steps = EPISODE_STEPS
-
-    def __init__(self) -> None:
-        self._demo_env: PushEnv | None = None
-
-    def gym_id(self, spec: TaskSpec | str) -> str:
-        self.resolve(spec)
-        return GYM_ID
-
-    def make_env(self, spec: TaskSpec | str, *, frame_views: tuple[str, ...] = (), image_size: int = 84,
-                 **kwargs: Any) -> gym.Env:
-        self.resolve(spec)
-        return make_push_env(frame_views=self.check_views(tuple(frame_views)), image_size=image_size, **kwargs)
-
-    def expert(self, spec: TaskSpec | str) -> PushExpert:
-        self.resolve(spec)
-        return PushExpert()
-
-    def record_demo(self, spec: TaskSpec | str, demonstrator: str, seed: int, *, views: tuple[str, ...] = (),
-                    image_size: int = 84) -> Trajectory:
-        spec = self.resolve(spec)
-        demonstrator = self.check_demonstrator(demonstrator)
-        views = self.check_views(tuple(views))
-        if demonstrator == "hand":
-            return record_hand_demo(seed, views, image_size, spec=str(spec))
-        if self._demo_env is None:  # one env (and its renderers) for all robot demos of this task object
-            self._demo_env = PushEnv()
-        # A per-episode pace, so robot demos vary in length as human ones do.
-        speed, push_speed = np.random.default_rng([seed, 2]).uniform((0.3, 0.12), (0.8, 0.35)).tolist()
-        expert = PushExpert(speed=speed, push_speed=push_speed)
-        return record_robot_demo(self._demo_env, expert, seed, views, image_size, str(spec),
-                                 {"speed": round(speed, 4), "push_speed": round(push_speed, 4),
-                                  "goal_marker": "red_cylinder"}, hold=(3, 12))
-
+    gym_name = GYM_ID
+    env_class = PushEnv
+    expert_class = PushExpert
+    record_hand = staticmethod(record_hand_demo)
+    record_robot = staticmethod(record_xarm_demo)

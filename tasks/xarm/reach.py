@@ -17,13 +17,12 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 
-from tasks.base import Task, TaskSpec
 from tasks.demos import Trajectory
 from tasks.errors import ShapeError
 from tasks.xarm.camera import Projector, geom_box_corners
 from tasks.xarm.hand import HandScene
 from tasks.xarm.kinematics import ArmIK
-from tasks.xarm.render import ViewRenderer
+from tasks.xarm.render import ViewRenderer, ViewsEnv
 from tasks.xarm.scene import (
     CONTROL_DT,
     EE_QUAT,
@@ -35,6 +34,7 @@ from tasks.xarm.scene import (
     SceneStyle,
     build_scene_xml,
 )
+from tasks.xarm.task import MujocoTask, empty_frames, record_expert_demo
 
 GYM_ID = "irlbench/XArmReach-v0"
 EPISODE_STEPS = 50
@@ -74,7 +74,7 @@ def reach_reward(distance: float, action: np.ndarray) -> float:
     return round(-3.0 * distance - 0.5 * float(action[0] * action[0] + action[1] * action[1]), 4)
 
 
-class ReachEnv(gym.Env):
+class ReachEnv(ViewsEnv):
     """xArm7 Reach: bring the gripper's tool-centre point within 5 cm (xy) of a goal on the table.
 
     ## Description
@@ -180,18 +180,7 @@ class ReachEnv(gym.Env):
     objects: tuple[str, ...] = ("effector", "goal")
 
     def __init__(self, render_mode: str | None = None, frame_views: Sequence[str] = (), image_size: int = 84):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"unsupported render_mode {render_mode!r}; supported: rgb_array or None")
-        frame_views = tuple(frame_views)
-        for v in frame_views:
-            if v not in self.views:
-                raise ValueError(f"unknown camera view {v!r}; known: {', '.join(self.views)}")
-        if int(image_size) < 1:
-            raise ValueError(f"image_size must be a positive integer, got {image_size!r}")
-        self.render_mode = render_mode
-        self.frame_views = frame_views
-        self.image_size = int(image_size)
-
+        self._init_views(render_mode, frame_views, image_size)
         self.model = mujoco.MjModel.from_xml_string(build_scene_xml(SceneOptions(agent="xarm")))
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -260,14 +249,6 @@ class ReachEnv(gym.Env):
         reward = reach_reward(self._distance, a)
         return obs, reward, False, False, self._info(reward)
 
-    def render(self) -> np.ndarray | None:
-        if self.render_mode != "rgb_array":
-            return None
-        return self.render_views(("third_person",), self.image_size)[0]
-
-    def close(self) -> None:
-        self._views.close()
-
     # --- task helpers ----------------------------------------------------------------------------
 
     def boxes(self) -> np.ndarray:
@@ -276,13 +257,6 @@ class ReachEnv(gym.Env):
         boxes[0] = self._projector.cube_box(self.data.site_xpos[self._grasp])
         boxes[1] = self._goal_box
         return boxes.copy()
-
-    def render_views(self, views: Sequence[str], size: int) -> np.ndarray:
-        """(V, size, size, 3) uint8 renders of the current state, rows top-down."""
-        for v in views:
-            if v not in self.views:
-                raise ValueError(f"unknown camera view {v!r}; known: {', '.join(self.views)}")
-        return self._views.render(self.data, tuple(views), int(size))
 
     def set_goal(self, xy: Sequence[float]) -> None:
         """Move the goal marker to ``xy`` (the next step's distance and boxes use it)."""
@@ -305,11 +279,6 @@ class ReachEnv(gym.Env):
     @property
     def goal_pos(self) -> np.ndarray:
         return self.data.mocap_pos[self._goal].copy()
-
-    @property
-    def projector(self) -> Projector:
-        """The third-person camera projection the boxes use."""
-        return self._projector
 
     # --- internals -------------------------------------------------------------------------------
 
@@ -476,10 +445,6 @@ def _disc(rng: np.random.Generator, radius: float) -> np.ndarray:
     return np.array([r * math.cos(a), r * math.sin(a)])
 
 
-def _empty_frames(steps: int, size: int) -> np.ndarray:
-    return np.zeros((steps, 0, size, size, 3), dtype=np.uint8)
-
-
 def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 84,
                      spec: str = "xarm/reach:xarm:standard") -> Trajectory:
     """One human-hand demonstration of Reach (robot-free scene, visuals drawn from ``seed``)."""
@@ -495,7 +460,7 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
     try:
         boxes = np.empty((steps, 2, 4), dtype=np.float32)
         frames = (np.empty((steps, len(views), image_size, image_size, 3), dtype=np.uint8) if views
-                  else _empty_frames(steps, image_size))
+                  else empty_frames(steps, image_size))
         for t in range(steps):
             scene.set_pose(path[t], goal if t == 0 else None)
             boxes[t] = scene.boxes()
@@ -539,44 +504,26 @@ def record_xarm_demo(env: ReachEnv, seed: int, views: tuple[str, ...] = (), imag
     speed = float(np.clip(np.max(np.abs(obs[4:6] - obs[0:2])) / (ACTION_SCALE * travel), 0.02, 1.0))
     expert = ReachExpert(speed=speed, ramp=4)
     expert.reset(env)
+    traj = record_expert_demo(env, expert, obs, info, views, image_size, spec=spec, demonstrator="xarm", seed=seed,
+                              hold=hold, max_steps=DEMO_MAX_STEPS, min_steps=DEMO_MIN_STEPS, done=_over_the_goal)
+    T = len(traj)
+    traj.meta = {"speed": round(speed, 4), "duration_s": round(T * CONTROL_DT, 4), "fps": round(1 / CONTROL_DT),
+                 "goal_xy": _r(traj.states[-1, 4:6]), "scene": "xarm", "goal_marker": "red_cylinder"}
+    return traj
 
-    def frame() -> np.ndarray:
-        return env.render_views(views, image_size) if views else np.zeros((0, image_size, image_size, 3), np.uint8)
 
-    states, boxes, frames, actions, rewards, scores = [obs], [info["boxes"]], [frame()], [], [], [float(info["score"])]
-    settled_at = None
-    prev_d = float(obs[6])
-    while len(states) < DEMO_MAX_STEPS:
-        a = expert.act(obs)
-        obs, reward, _, _, info = env.step(a)
-        states.append(obs)
-        boxes.append(info["boxes"])
-        frames.append(frame())
-        actions.append(np.clip(a, -1.0, 1.0))
-        rewards.append(reward)
-        scores.append(float(info["score"]))
-        d = float(obs[6])
-        # "Over the goal": close, or no longer getting closer (a goal just outside the workspace).
-        if settled_at is None and info["success"] and (d < 0.01 or prev_d - d < 5e-4):
-            settled_at = len(states)
-        prev_d = d
-        if settled_at is not None and len(states) >= max(settled_at + hold, DEMO_MIN_STEPS):
-            break
-    T = len(states)
-    return Trajectory(
-        frames=np.stack(frames) if views else _empty_frames(T, image_size),
-        boxes=np.stack(boxes).astype(np.float32), states=np.stack(states).astype(np.float32),
-        actions=np.stack(actions).astype(np.float32), env_rewards=np.asarray(rewards, dtype=np.float32),
-        scores=np.asarray(scores, dtype=np.float32), success=bool(scores[-1] > 0), spec=spec,
-        demonstrator="xarm", seed=int(seed),
-        meta={"speed": round(speed, 4), "duration_s": round(T * CONTROL_DT, 4), "fps": round(1 / CONTROL_DT),
-              "goal_xy": _r(obs[4:6]), "scene": "xarm", "goal_marker": "red_cylinder"})
+def _over_the_goal(prev_obs: np.ndarray | None, obs: np.ndarray, info: dict[str, Any]) -> bool:
+    """The robot demo's end test: success, and close or no longer getting closer (a goal just outside the workspace)."""
+    if prev_obs is None:
+        return False
+    d = float(obs[6])
+    return info["success"] and (d < 0.01 or float(prev_obs[6]) - d < 5e-4)
 
 
 # --- task ----------------------------------------------------------------------------------------
 
 
-class ReachTask(Task):
+class ReachTask(MujocoTask):
     """xArm Reach (GraphIRL): RL on the xArm; demos from a human hand or the robot expert."""
 
     name = "xarm/reach"
@@ -587,30 +534,8 @@ class ReachTask(Task):
     objects = ("effector", "goal")
     full_demo_count = 256
     episode_steps = EPISODE_STEPS
-
-    def __init__(self) -> None:
-        self._demo_env: ReachEnv | None = None
-
-    def gym_id(self, spec: TaskSpec | str) -> str:
-        self.resolve(spec)
-        return GYM_ID
-
-    def make_env(self, spec: TaskSpec | str, *, frame_views: tuple[str, ...] = (), image_size: int = 84,
-                 **kwargs: Any) -> gym.Env:
-        self.resolve(spec)
-        return make_reach_env(frame_views=self.check_views(tuple(frame_views)), image_size=image_size, **kwargs)
-
-    def expert(self, spec: TaskSpec | str) -> ReachExpert:
-        self.resolve(spec)
-        return ReachExpert()
-
-    def record_demo(self, spec: TaskSpec | str, demonstrator: str, seed: int, *, views: tuple[str, ...] = (),
-                    image_size: int = 84) -> Trajectory:
-        spec = self.resolve(spec)
-        demonstrator = self.check_demonstrator(demonstrator)
-        views = self.check_views(tuple(views))
-        if demonstrator == "hand":
-            return record_hand_demo(seed, views, image_size, spec=str(spec))
-        if self._demo_env is None:  # one env (and its renderers) for all robot demos of this task object
-            self._demo_env = ReachEnv()
-        return record_xarm_demo(self._demo_env, seed, views, image_size, spec=str(spec))
+    gym_name = GYM_ID
+    env_class = ReachEnv
+    expert_class = ReachExpert
+    record_hand = staticmethod(record_hand_demo)
+    record_robot = staticmethod(record_xarm_demo)
