@@ -1,5 +1,5 @@
-"""xArm Peg in Box: env contract, 3-D success and reward on constructed states, the table-collision failure,
-bad input, expert and demonstrators."""
+"""xArm Peg in Box: 3-D success and reward on constructed states, the table-collision failure, boxes, demo lengths
+and rewards (the contract all MuJoCo tasks keep is in test_mujoco_tasks.py)."""
 
 from __future__ import annotations
 
@@ -7,49 +7,17 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import (also in conftest.py)
 
-import json
-import re
-import warnings
-
-import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
-import tasks
-from tasks import ShapeError, get_task
 from tasks.xarm import peg_in_box as G
 from tasks.xarm.hand import HandScene
 from tasks.xarm.scene import BOX_GOAL_OFFSET, BOX_WALLS, GRASP_OFFSET
+from tests.tasks.mujoco_cases import env_fixture, recorded_demos, task_fixture
 
 SPEC = "xarm/peg-in-box"
-INFO_KEYS = {"success", "is_success", "score", "env_reward", "distance", "distance_xy", "success_05", "success_15",
-             "table_contact", "table_force", "table_collision", "unstable", "boxes"}
-
-
-@pytest.fixture(scope="module")
-def task() -> G.PegInBoxTask:
-    return get_task(SPEC)
-
-
-@pytest.fixture()
-def env() -> G.PegInBoxEnv:
-    e = G.PegInBoxEnv()
-    yield e
-    e.close()
-
-
-def _check_info(info: dict, frames: tuple[int, ...] | None = None) -> None:
-    assert INFO_KEYS | ({"frames"} if frames else set()) == set(info)
-    assert type(info["success"]) is bool and info["is_success"] is info["success"]
-    assert info["score"] == (1.0 if info["success"] else 0.0)
-    assert isinstance(info["env_reward"], float) and info["unstable"] is False
-    assert type(info["table_contact"]) is bool and type(info["table_collision"]) is bool
-    assert info["table_force"] >= 0.0 and (info["table_force"] > 0) <= info["table_contact"]
-    assert info["boxes"].dtype == np.float32 and info["boxes"].shape == (2, 4)
-    assert np.all(info["boxes"][:, 2:] > info["boxes"][:, :2])
-    if frames:
-        assert info["frames"].dtype == np.uint8 and info["frames"].shape == frames
+task = task_fixture(SPEC)
+env = env_fixture(G.PegInBoxEnv)
 
 
 def _still(env: G.PegInBoxEnv, steps: int = 5) -> np.ndarray:
@@ -62,66 +30,13 @@ def _put_goal_at(env: G.PegInBoxEnv, goal: np.ndarray) -> None:
     env.set_box(goal - np.asarray(BOX_GOAL_OFFSET))
 
 
-# --- gymnasium API ----------------------------------------------------------------------------
-
-
-def test_check_env_and_render_mode():
-    tasks.register_gym_envs()
-    env = gym.make("irlbench/XArmPegInBox-v0", render_mode="rgb_array", image_size=32).unwrapped
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value is.*")
-        check_env(env)
-    env.reset(seed=0)
-    assert env.render().shape == (32, 32, 3)
-    env.close()
-
-
-def test_gym_registration_and_time_limit(task):
-    tasks.register_gym_envs()
-    assert task.gym_id(task.resolve(SPEC)) == "irlbench/XArmPegInBox-v0"
-    made = gym.make("irlbench/XArmPegInBox-v0")
-    assert made.spec.max_episode_steps == 50 and isinstance(made.unwrapped, G.PegInBoxEnv)
-    env = task.make_env(task.resolve(SPEC))
-    assert isinstance(env, gym.wrappers.TimeLimit) and env._max_episode_steps == 50
-    env.reset(seed=0)
-    for t in range(1, 51):
-        _, _, terminated, truncated, _ = env.step(np.zeros(3, np.float32))
-        assert not terminated and truncated == (t == 50)
-    env.close()
-    made.close()
-
-
-def test_documented_spaces_match(env):
-    doc = G.PegInBoxEnv.__doc__
-    assert "``Box(-1, 1, (3,), float32)``" in doc and "``Box(-inf, inf, (26,), float32)``" in doc
-    assert env.action_space == gym.spaces.Box(-1, 1, (3,), np.float32)
-    assert env.observation_space == gym.spaces.Box(-np.inf, np.inf, (26,), np.float32)
-    obs_section = doc.split("## Observation Space")[1].split("## Rewards")[0]
-    assert [int(r) for r in re.findall(r"^\s*\| (\d+) \|", obs_section, flags=re.M)] == list(range(26))
-    act_section = doc.split("## Action Space")[1].split("## Observation Space")[0]
-    assert [int(r) for r in re.findall(r"^\s*\| (\d+) \|", act_section, flags=re.M)] == [0, 1, 2]
-    for section in ("Description", "Action Space", "Observation Space", "Rewards", "Success and Score",
-                    "Starting State", "Episode End", "Arguments", "Version History"):
-        assert f"## {section}" in doc
+# --- task attributes --------------------------------------------------------------------------
 
 
 def test_task_attributes(task):
     assert task.name == "xarm/peg-in-box" and task.demonstrators == ("hand", "xarm")
     assert task.objects == ("peg", "box") and task.full_demo_count == 162 and task.episode_steps == 50
     assert task.views == ("third_person", "first_person")
-
-
-def test_info_contract_every_step():
-    env = G.PegInBoxEnv(frame_views=("third_person", "first_person"), image_size=24)
-    obs, info = env.reset(seed=3)
-    _check_info(info, (2, 24, 24, 3))
-    rng = np.random.default_rng(0)
-    for _ in range(6):
-        obs, reward, _, _, info = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
-        _check_info(info, (2, 24, 24, 3))
-        assert obs.dtype == np.float32 and obs.shape == (26,) and info["env_reward"] == reward
-    env.close()
 
 
 # --- success, reward, observation on constructed states ---------------------------------------
@@ -221,52 +136,7 @@ def test_peg_driven_into_the_table_is_reachable_and_detected(task):
     env.close()
 
 
-# --- bad input --------------------------------------------------------------------------------
-
-
-def test_action_validation(env):
-    env.reset(seed=0)
-    with pytest.raises(ValueError, match="NaN or inf"):
-        env.step(np.array([0.0, np.nan, 0.0]))
-    with pytest.raises(ShapeError, match=r"shape \(3,\).*got shape \(2,\)"):
-        env.step(np.zeros(2))
-    a, b = G.PegInBoxEnv(), G.PegInBoxEnv()
-    a.reset(seed=5)
-    b.reset(seed=5)
-    oa, ra, *_ = a.step(np.array([4.0, -9.0, 2.0]))
-    ob, rb, *_ = b.step(np.array([1.0, -1.0, 1.0]))
-    np.testing.assert_array_equal(oa, ob)
-    assert ra == rb and np.all(np.isfinite(oa))
-
-
-def test_unstable_simulation_ends_the_episode(env):
-    env.reset(seed=0)
-    last, *_ = env.step(np.zeros(3, np.float32))
-    chain = env.model.jnt_dofadr[env.model.joint("chain1_joint").id]
-    env.data.qvel[chain] = 1e12
-    obs, reward, terminated, truncated, info = env.step(np.zeros(3, np.float32))
-    assert truncated and not terminated and info["unstable"] and info["unstable_reason"]
-    assert np.array_equal(obs, last) and np.isfinite(reward)
-    with pytest.raises(RuntimeError, match="call reset"):
-        env.step(np.zeros(3, np.float32))
-    assert not env.reset(seed=0)[1]["unstable"]
-
-
-def test_seeded_rollouts_are_deterministic():
-    def rollout(seed: int) -> list:
-        env = G.PegInBoxEnv()
-        obs, info = env.reset(seed=seed)
-        out = [obs, info["boxes"]]
-        rng = np.random.default_rng(1)
-        for _ in range(12):
-            obs, r, *_rest, info = env.step(rng.uniform(-1, 1, 3))
-            out += [obs, np.float64(r), info["boxes"]]
-        env.close()
-        return out
-
-    for x, y in zip(rollout(7), rollout(7)):
-        np.testing.assert_array_equal(x, y)
-    assert not np.array_equal(rollout(8)[0], rollout(7)[0])
+# --- boxes ------------------------------------------------------------------------------------
 
 
 def test_boxes_match_the_hand_scene(env):
@@ -282,58 +152,21 @@ def test_boxes_match_the_hand_scene(env):
     scene.close()
 
 
-# --- expert and demonstrators -----------------------------------------------------------------
-
-
-def test_expert_success_rate(task):
-    env = task.make_env(task.resolve(SPEC))
-    expert = task.expert(task.resolve(SPEC))
-    wins = 0
-    for seed in range(40):
-        obs, _ = env.reset(seed=seed)
-        expert.reset(env)
-        done = False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(expert.act(obs))
-            done = terminated or truncated
-        wins += info["success"]
-    env.close()
-    assert wins / 40 >= 0.9
+# --- demonstrators ----------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("demonstrator", ["hand", "xarm"])
-def test_demonstrator_success_and_lengths(task, demonstrator):
-    spec = task.resolve(SPEC)
-    n = 40 if demonstrator == "hand" else 20
-    trajs = [task.record_demo(spec, demonstrator, seed) for seed in range(n)]
-    assert sum(t.success for t in trajs) / n >= 0.9
+def test_demonstrator_lengths_and_rewards(demonstrator):
+    trajs = recorded_demos(SPEC, demonstrator)
     seconds = np.array([len(t) for t in trajs]) * 0.02
     if demonstrator == "hand":  # appendix E.2: 1.73 / 4.74 / 11.7 s
         assert seconds.min() >= 1.73 - 0.02 and seconds.max() <= 11.7 and 3.5 < seconds.mean() < 6.0
         assert {t.meta["object"] for t in trajs} == {"cylinder", "block", "capsule", "egg"}
         assert len({t.meta["box_colour"] for t in trajs}) >= 4
     for t in trajs:
-        T = len(t)
-        assert t.boxes.shape == (T, 2, 4) and t.states.shape == (T, 26) and t.actions.shape == (T - 1, 3)
-        assert np.all(np.abs(t.actions) <= 1) and np.all(np.diff(t.scores) >= 0) and t.scores[-1] == float(t.success)
-        assert t.spec == "xarm/peg-in-box:xarm:standard" and t.demonstrator == demonstrator
-        assert t.meta["duration_s"] == pytest.approx(T * 0.02)
-        json.dumps(t.meta)
         d = t.states[1:, 23].astype(np.float64)
         goal, peg = t.states[1:, 6:9].astype(np.float64), t.states[1:, 9:12].astype(np.float64)
         dxy = np.hypot(*(np.round(peg[:, :2], 4) - np.round(goal[:, :2], 4)).T)
         a2 = np.sum(t.actions.astype(np.float64) ** 2, axis=1)
         expect = -a2 - 4 * dxy + np.where(dxy <= 0.05, 10 - 20 * d, 0.0)
         np.testing.assert_allclose(t.env_rewards, expect, atol=2e-3)
-
-
-@pytest.mark.parametrize("demonstrator", ["hand", "xarm"])
-def test_demos_are_deterministic_with_frames(task, demonstrator):
-    spec = task.resolve(SPEC)
-    views = ("third_person", "first_person")
-    a = task.record_demo(spec, demonstrator, 11, views=views, image_size=24)
-    b = get_task(SPEC).record_demo(spec, demonstrator, 11, views=views, image_size=24)
-    assert a.content_hash() == b.content_hash()
-    assert a.frames.shape == (len(a), 2, 24, 24, 3) and a.frames.std() > 5
-    assert task.record_demo(spec, demonstrator, 12).content_hash() != a.content_hash()
-    np.testing.assert_array_equal(task.record_demo(spec, demonstrator, 11).boxes, a.boxes)

@@ -1,4 +1,5 @@
-"""xArm Reach: env contract, physics of the mocap arm, boxes, rendering, expert and demonstrators."""
+"""xArm Reach: success and reward on constructed states, physics of the mocap arm, boxes, rendering, the scene,
+demo lengths and rewards (the contract all MuJoCo tasks keep is in test_mujoco_tasks.py)."""
 
 from __future__ import annotations
 
@@ -6,124 +7,30 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import (also in conftest.py)
 
-import json
-import re
-import warnings
-
-import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
-import tasks
-from tasks import ShapeError, UnknownNameError, get_task
 from tasks.demos import DemoRequest, Trajectory, collect_demos
 from tasks.xarm import reach as R
 from tasks.xarm.camera import camera_matrix
 from tasks.xarm.hand import HandScene
 from tasks.xarm.kinematics import ArmIK
 from tasks.xarm.scene import GRASP_OFFSET, SceneOptions, SceneStyle, build_scene_xml
+from tests.tasks.mujoco_cases import env_fixture, recorded_demos, task_fixture
 
 SPEC = "xarm/reach"
-INFO_KEYS = {"success", "is_success", "score", "env_reward", "boxes", "distance"}
+task = task_fixture(SPEC)
+env = env_fixture(R.ReachEnv)
 
 
-@pytest.fixture(scope="module")
-def task() -> R.ReachTask:
-    return get_task(SPEC)
-
-
-@pytest.fixture()
-def env() -> R.ReachEnv:
-    e = R.ReachEnv()
-    yield e
-    e.close()
-
-
-def _check_info(info: dict, frames: tuple[int, ...] | None = None) -> None:
-    assert INFO_KEYS | ({"frames"} if frames else set()) == set(info)
-    assert type(info["success"]) is bool and info["is_success"] is info["success"]
-    assert info["score"] == (1.0 if info["success"] else 0.0) and isinstance(info["score"], float)
-    assert isinstance(info["env_reward"], float)
-    assert info["boxes"].dtype == np.float32 and info["boxes"].shape == (2, 4)
-    assert np.all(info["boxes"][:, 2:] > info["boxes"][:, :2])
-    if frames:
-        assert info["frames"].dtype == np.uint8 and info["frames"].shape == frames
-
-
-# --- gymnasium API ----------------------------------------------------------------------------
-
-
-def test_check_env_and_render_mode():
-    tasks.register_gym_envs()
-    # Through gym.make, so the env has a spec and check_env can try each render mode.
-    env = gym.make("irlbench/XArmReach-v0", render_mode="rgb_array", image_size=32).unwrapped
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        # Box(-inf, inf) is the documented observation space (as gymnasium's own MuJoCo envs).
-        warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value is.*")
-        check_env(env)
-    env.reset(seed=0)
-    frame = env.render()
-    assert frame.shape == (32, 32, 3) and frame.dtype == np.uint8
-    env.close()
-
-
-def test_gym_registration_and_time_limit(task):
-    tasks.register_gym_envs()
-    assert task.gym_id(task.resolve(SPEC)) == "irlbench/XArmReach-v0"
-    made = gym.make("irlbench/XArmReach-v0")
-    assert made.spec.max_episode_steps == 50 and isinstance(made.unwrapped, R.ReachEnv)
-    env = task.make_env(task.resolve(SPEC))
-    assert isinstance(env, gym.wrappers.TimeLimit) and env._max_episode_steps == 50
-    for e in (made, env):
-        e.reset(seed=0)
-        for t in range(1, 51):
-            _, _, terminated, truncated, _ = e.step(np.zeros(2, np.float32))
-            assert not terminated and truncated == (t == 50)
-        e.close()
-
-
-def test_documented_spaces_match(env):
-    doc = R.ReachEnv.__doc__
-    assert "``Box(-1, 1, (2,), float32)``" in doc and "``Box(-inf, inf, (8,), float32)``" in doc
-    assert env.action_space == gym.spaces.Box(-1, 1, (2,), np.float32)
-    assert env.observation_space == gym.spaces.Box(-np.inf, np.inf, (8,), np.float32)
-    obs_section = doc.split("## Observation Space")[1].split("## Rewards")[0]
-    rows = re.findall(r"^\s*\| (\d+) \|", obs_section, flags=re.M)
-    assert [int(r) for r in rows] == list(range(8))
-    act_section = doc.split("## Action Space")[1].split("## Observation Space")[0]
-    assert [int(r) for r in re.findall(r"^\s*\| (\d+) \|", act_section, flags=re.M)] == [0, 1]
-    for section in ("Description", "Action Space", "Observation Space", "Rewards", "Success and Score",
-                    "Starting State", "Episode End", "Arguments", "Version History"):
-        assert f"## {section}" in doc
+# --- task attributes --------------------------------------------------------------------------
 
 
 def test_task_attributes(task):
     assert task.name == "xarm/reach" and task.embodiments == ("xarm",) and task.variants == ("standard",)
     assert task.demonstrators == ("hand", "xarm") and task.views == ("third_person", "first_person")
     assert task.objects == ("effector", "goal") and task.full_demo_count == 256 and task.episode_steps == 50
-    with pytest.raises(UnknownNameError, match="unknown demonstrator of xarm/reach 'robot'"):
-        task.record_demo(task.resolve(SPEC), "robot", 0)
-    with pytest.raises(UnknownNameError, match="camera view"):
-        task.make_env(task.resolve(SPEC), frame_views=("top",))
-
-
-def test_info_contract_every_step():
-    env = R.ReachEnv(frame_views=("third_person", "first_person"), image_size=24)
-    obs, info = env.reset(seed=3)
-    _check_info(info, (2, 24, 24, 3))
-    rng = np.random.default_rng(0)
-    for _ in range(8):
-        obs, reward, _, _, info = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
-        _check_info(info, (2, 24, 24, 3))
-        assert obs.dtype == np.float32 and obs.shape == (8,) and info["env_reward"] == reward
-    env.close()
-    plain = R.ReachEnv()
-    _, info = plain.reset(seed=3)
-    _check_info(info)
-    _check_info(plain.step(np.zeros(2))[-1])
 
 
 # --- task mechanics ---------------------------------------------------------------------------
@@ -185,39 +92,6 @@ def test_workspace_clamp(env):
     env.step(np.array([0.0, 1.0]))
     env.step(np.array([0.0, 1.0]))
     assert env.mocap_pos[1] == pytest.approx(0.49) and env.mocap_pos[2] == pytest.approx(R.MOCAP_Z)
-
-
-def test_action_validation(env):
-    env.reset(seed=0)
-    with pytest.raises(ValueError, match="NaN or inf"):
-        env.step(np.array([np.nan, 0.0]))
-    with pytest.raises(ValueError, match="NaN or inf"):
-        env.step([0.0, np.inf])
-    with pytest.raises(ShapeError, match=r"shape \(2,\).*got shape \(3,\)"):
-        env.step(np.zeros(3))
-    a, b = R.ReachEnv(), R.ReachEnv()
-    a.reset(seed=5, options={"start_xy": (1.45, 0.3)})
-    b.reset(seed=5, options={"start_xy": (1.45, 0.3)})
-    oa, ra, *_ = a.step(np.array([5.0, -3.0]))  # clipped to (1, -1)
-    ob, rb, *_ = b.step(np.array([1.0, -1.0]))
-    np.testing.assert_array_equal(oa, ob)
-    assert ra == rb
-
-
-def test_seeded_rollouts_are_deterministic():
-    def rollout(seed: int) -> list:
-        env = R.ReachEnv()
-        obs, info = env.reset(seed=seed)
-        out = [obs, info["boxes"]]
-        rng = np.random.default_rng(1)
-        for _ in range(15):
-            obs, r, *_rest, info = env.step(rng.uniform(-1, 1, 2))
-            out += [obs, np.float64(r), info["boxes"]]
-        return out
-
-    for x, y in zip(rollout(7), rollout(7)):
-        np.testing.assert_array_equal(x, y)
-    assert not np.array_equal(rollout(8)[0], rollout(7)[0])
 
 
 def test_workspace_reachable_with_gripper_down():
@@ -305,42 +179,16 @@ def test_scene_settings():
         SceneStyle(goal_shape="cone")
 
 
-# --- expert and demonstrators -----------------------------------------------------------------
-
-
-def test_expert_success_rate(task):
-    env = task.make_env(task.resolve(SPEC))
-    expert = task.expert(task.resolve(SPEC))
-    wins = 0
-    for seed in range(40):
-        obs, _ = env.reset(seed=seed)
-        expert.reset(env)
-        done = False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(expert.act(obs))
-            done = terminated or truncated
-        wins += info["success"]
-    assert wins / 40 >= 0.95
+# --- demonstrators ----------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("demonstrator", ["hand", "xarm"])
-def test_demonstrator_success_and_lengths(task, demonstrator):
-    spec = task.resolve(SPEC)
-    n = 40 if demonstrator == "hand" else 20
-    trajs = [task.record_demo(spec, demonstrator, seed) for seed in range(n)]
-    assert sum(t.success for t in trajs) / n >= 0.95
+def test_demonstrator_lengths_and_rewards(demonstrator):
+    trajs = recorded_demos(SPEC, demonstrator)
     lengths = np.array([len(t) for t in trajs])
     assert lengths.min() >= 45 and lengths.max() <= 230
     assert 3.0 < lengths.mean() * 0.04 < 6.0
     for t in trajs:
-        T = len(t)
-        assert t.frames.shape == (T, 0, 84, 84, 3) and t.boxes.shape == (T, 2, 4) and t.states.shape == (T, 8)
-        assert t.actions.shape == (T - 1, 2) and t.env_rewards.shape == (T - 1,) and t.scores.shape == (T,)
-        assert t.actions.dtype == np.float32 and np.all(np.abs(t.actions) <= 1)
-        assert t.spec == "xarm/reach:xarm:standard" and t.demonstrator == demonstrator
-        assert np.all(np.diff(t.scores) >= 0) and t.scores[-1] == float(t.success)
-        assert t.meta["duration_s"] == pytest.approx(T * 0.04)
-        json.dumps(t.meta)
         # env rewards follow the env's formula on the stored states and actions
         d, a = t.states[1:, 6].astype(np.float64), t.actions.astype(np.float64)
         expect = np.round(-3 * d - 0.5 * np.sum(a**2, axis=1), 4)
@@ -349,22 +197,6 @@ def test_demonstrator_success_and_lengths(task, demonstrator):
         markers = {t.meta["goal_marker"] for t in trajs}
         assert len(markers) >= 10 and len({t.meta["goal_shape"] for t in trajs}) == 3
         assert len({tuple(t.meta["skin_rgb"]) for t in trajs}) > 10
-
-
-@pytest.mark.parametrize("demonstrator", ["hand", "xarm"])
-def test_demos_are_deterministic_with_frames(task, demonstrator):
-    spec = task.resolve(SPEC)
-    views = ("third_person", "first_person")
-    a = task.record_demo(spec, demonstrator, 11, views=views, image_size=32)
-    b = get_task(SPEC).record_demo(spec, demonstrator, 11, views=views, image_size=32)
-    assert a.content_hash() == b.content_hash()
-    assert a.frames.shape == (len(a), 2, 32, 32, 3) and a.frames.std() > 5
-    assert not np.array_equal(a.frames[0], a.frames[-1])  # the effector moved
-    c = task.record_demo(spec, demonstrator, 12, views=views, image_size=32)
-    assert c.content_hash() != a.content_hash()
-    plain = task.record_demo(spec, demonstrator, 11)
-    np.testing.assert_array_equal(plain.boxes, a.boxes)
-    np.testing.assert_array_equal(plain.states, a.states)
 
 
 def test_collect_demos_round_trip(tmp_path):
