@@ -29,5 +29,8 @@ def test_quickstart_smoke_reaches_its_numbers(tmp_path):
     assert success["env_reward"] >= 0.8, success
     assert success["graphirl"] >= 0.6, success
     report = make_report(proto, "smoke", tmp_path).read_text()
-    tau_row = next(line for line in report.splitlines() if line.startswith("| xarm/reach") and "| hand |" in line)
-    assert float(tau_row.split("|")[4]) >= 0.8, tau_row
+    lines = report.splitlines()
+    header = next(line for line in lines if line.startswith("| task | method | demos | demonstrator | τ mean"))
+    tau_row = next(line for line in lines if line.startswith("| xarm/reach") and "| hand |" in line)
+    cells = dict(zip((c.strip() for c in header.split("|")), (c.strip() for c in tau_row.split("|")), strict=True))
+    assert float(cells["τ mean"]) >= 0.8, tau_row
