@@ -176,7 +176,11 @@ class RewardLearner(ABC):
                 overrides[k] = tuple(v)
         return dataclasses.replace(base, **overrides)
 
-    def check_demos(self, demos: DemoSet) -> None:
+    def check_demos(self, demos: DemoSet, config: Any = None) -> None:
+        """Raise ShapeError, naming the fix, if ``demos`` cannot train this method with ``config``.
+
+        Runs before any training; cheap, so a protocol can check its demo sets before a grid starts.
+        """
         for need in self.consumes:
             traj = demos[0]
             if need == "frames" and traj.num_views == 0:
@@ -190,7 +194,7 @@ class RewardLearner(ABC):
         config = config if config is not None else self.config_cls()
         if not isinstance(config, self.config_cls):
             raise ConfigError(f"{self.name} expects a {self.config_cls.__name__}, got {type(config).__name__}")
-        self.check_demos(demos)
+        self.check_demos(demos, config)
         torch.manual_seed(seed)
         model = self._fit(demos, config, np.random.default_rng(seed), log or (lambda step, values: None))
         model.meta.setdefault("demo_key", demos.key)

@@ -268,8 +268,8 @@ class GraphIRLLearner(RewardLearner):
     config_cls = GraphIRLConfig
     model_cls = GraphIRLModel
 
-    def check_demos(self, demos: DemoSet) -> None:
-        super().check_demos(demos)
+    def check_demos(self, demos: DemoSet, config: GraphIRLConfig | None = None) -> None:
+        super().check_demos(demos, config)
         counts = sorted({t.boxes.shape[1] for t in demos})
         if len(counts) > 1:
             raise ShapeError(f"graphirl needs the same objects in every demo, but these demos have {counts} objects; "

@@ -181,9 +181,10 @@ class TCNLearner(RewardLearner):
     config_cls = TCNConfig
     model_cls = TCNModel
 
-    @staticmethod
-    def check_lengths(demos: DemoSet, config: TCNConfig) -> None:
-        """Raise ShapeError if a demo is shorter than the window, before any training."""
+    def check_demos(self, demos: DemoSet, config: TCNConfig | None = None) -> None:
+        """Also raise ShapeError if a demo is shorter than the window, before any training."""
+        super().check_demos(demos, config)
+        config = config if config is not None else self.config_cls()
         short = [len(t) for t in demos if len(t) < config.num_frames]
         if short:
             raise ShapeError(f"tcn samples windows of {config.num_frames} consecutive frames, but {len(short)} of "
@@ -191,7 +192,6 @@ class TCNLearner(RewardLearner):
                              f"(>= {config.min_window}) or use longer demos")
 
     def _fit(self, demos: DemoSet, config: TCNConfig, rng: np.random.Generator, log: LogFn) -> TCNModel:
-        self.check_lengths(demos, config)
         videos, meta = demo_videos(demos, config.view, self.name)  # each (L, H, W, 3) uint8
         model = TCNModel(config, meta)
         model.meta.update(init_encoder(model.net, config.encoder, config.pretrained_weights))

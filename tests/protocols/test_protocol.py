@@ -157,3 +157,24 @@ def test_profile_image_size_overrides_the_demo_render_size(tmp_path):
     text = text.replace("demos = 6", "demos = 6\nimage_size = 16")
     g = next(r for r in load_protocol(write(tmp_path, text)).expand("smoke") if r.method == "graphirl")
     assert g.demos.image_size == 16 and g.demos.views == ("top",)
+
+
+@pytest.mark.parametrize("name", available())
+def test_builtin_protocol_smoke_demos_pass_every_methods_demo_checks(name, tmp_path):
+    """Each fit's own pre-training checks pass on the demos its protocol gives it.
+
+    fig13 version 1 asked TCN for 40-frame windows on scripted long-stick demos of 16 to 22 frames, so 6 of
+    its 8 TCN fits failed at smoke; no test ran fig13, and the first fig13 smoke run found it.
+    """
+    from methods.registry import get_learner
+    from protocols.runner import prepare_demos
+
+    checked = set()
+    for r in load_protocol(name).expand("smoke"):
+        if r.demos is None or r.fit_key in checked:
+            continue
+        checked.add(r.fit_key)
+        learner = get_learner(r.method)
+        demos = prepare_demos(r.demos, tmp_path / "cache")
+        learner.check_demos(demos, learner.make_config(dict(r.method_config)))
+    assert checked or name.startswith("env-reward")
