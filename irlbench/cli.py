@@ -47,14 +47,34 @@ def cmd_list(args) -> int:
     return 0
 
 
+def demo_progress(stream, lines: int = 10):
+    """A ``progress(i, n)`` callback: one rewritten line on a terminal; on a log, about ``lines`` lines in all.
+
+    Each shows demos done / total, the elapsed time and the ETA.
+    """
+    import time
+
+    from protocols.runner import format_duration
+
+    t0 = time.perf_counter()
+    tty = stream.isatty()
+
+    def report(i: int, n: int) -> None:
+        if not tty and i != n and i % max(1, n // lines):
+            return
+        elapsed = time.perf_counter() - t0
+        text = f"  {i}/{n} demos; elapsed {format_duration(elapsed)}, ETA {format_duration(elapsed / i * (n - i))}"
+        print(("\r" if tty else "") + text, end="" if tty and i != n else "\n", file=stream, flush=True)
+
+    return report
+
+
 def cmd_demos(args) -> int:
     from tasks.demos import DemoRequest, load_or_collect
 
     req = DemoRequest(spec=args.task, n=args.n, seed=args.seed, demonstrator=args.demonstrator or "",
                       views=tuple(args.views or ()), image_size=args.image_size)
-    demos = load_or_collect(req, args.out / "cache" / "demos",
-                            progress=lambda i, n: print(f"\r  {i}/{n} demos", end="", file=sys.stderr))
-    print(file=sys.stderr)
+    demos = load_or_collect(req, args.out / "cache" / "demos", progress=demo_progress(sys.stderr))
     lengths = [len(t) for t in demos]
     mean_len = sum(lengths) / len(lengths)
     print(f"key {demos.key}  recipe {req.recipe()}  n={len(demos)}  success rate {demos.success_rate:.3f} "

@@ -225,13 +225,13 @@ class Progress:
     error: str | None = None
 
     def line(self) -> str:
-        eta = "?" if self.eta_s is None else _fmt_s(self.eta_s)
+        eta = "?" if self.eta_s is None else format_duration(self.eta_s)
         status = "FAILED: " + self.error.splitlines()[0] if self.error else "done"
         return (f"[{self.stage} {self.done}/{self.total}] {self.label} {status}; "
-                f"elapsed {_fmt_s(self.elapsed_s)}, ETA {eta}")
+                f"elapsed {format_duration(self.elapsed_s)}, ETA {eta}")
 
 
-def _fmt_s(s: float) -> str:
+def format_duration(s: float) -> str:
     s = int(round(s))
     return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
 

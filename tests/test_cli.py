@@ -26,6 +26,31 @@ def test_demos_prints_key_and_success_rate(tmp_path, capsys):
     assert capsys.readouterr().out.split()[1] == key
 
 
+def test_demo_progress_writes_a_few_lines_to_a_log_and_one_line_to_a_terminal():
+    import io
+
+    from irlbench.cli import demo_progress
+
+    log = io.StringIO()
+    report = demo_progress(log)
+    for i in range(1, 1001):
+        report(i, 1000)
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 10 and "\r" not in log.getvalue()
+    assert lines[0].startswith("  100/1000 demos; elapsed") and lines[-1].startswith("  1000/1000 demos")
+    assert all("ETA" in line for line in lines)
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    term = Terminal()
+    report = demo_progress(term)
+    for i in range(1, 6):
+        report(i, 5)
+    assert term.getvalue().count("\r") == 5 and term.getvalue().endswith("ETA 0m00s\n")
+
+
 @pytest.mark.parametrize("argv, message", [
     (["fit", "xirll", "toy/reach"], "unknown method 'xirll'; known: env_reward, graphirl"),
     (["demos", "toy/rech"], "unknown task 'toy/rech'"),
