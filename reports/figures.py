@@ -10,7 +10,7 @@ Bands and error bars are 95% percentile-bootstrap intervals of the mean over see
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -27,6 +27,25 @@ COLORS = {"env_reward": "black", "graphirl": "tab:red", "xirl": "tab:blue", "tcn
 BAND = "mean over seeds, 95% bootstrap band"
 
 
+def in_order(tasks: Iterable[str], order: Sequence[str] = ()) -> list[str]:
+    """``tasks`` (resolved specs) in the order of ``order`` (the protocol's task list, specs or their prefixes).
+
+    The paper's figures follow its own order (Reach, Push, Peg in Box; gripper to long stick), not the alphabet;
+    a task no entry of ``order`` names comes last, alphabetically.
+    """
+    def key(task: str) -> tuple[int, str]:
+        return next((i for i, o in enumerate(order) if task == o or task.startswith(o + ":")), len(order)), task
+
+    return sorted(set(tasks), key=key)
+
+
+def _methods(curves: pd.DataFrame):
+    """``curves`` grouped by method, in the figures' fixed order (the reference first, then as in ``COLORS``)."""
+    rank = {m: i for i, m in enumerate(COLORS)}
+    groups = dict(tuple(curves.groupby("method")))
+    return [(m, groups[m]) for m in sorted(groups, key=lambda m: (rank.get(m, len(rank)), m))]
+
+
 def save_figure(fig, folder: Path, stem: str) -> list[Path]:
     paths = [folder / f"{stem}.png", folder / f"{stem}.pdf"]
     for p in paths:
@@ -36,7 +55,7 @@ def save_figure(fig, folder: Path, stem: str) -> list[Path]:
 
 
 def _plot_curves(ax, curves: pd.DataFrame, metric: str, reference: Mapping[str, float] | None = None) -> None:
-    for method, g in curves.groupby("method"):
+    for method, g in _methods(curves):
         per_step = g.groupby("step")[metric]
         steps = np.array(sorted(g.step.unique()))
         mean = per_step.mean().loc[steps].to_numpy()
@@ -52,9 +71,10 @@ def _plot_curves(ax, curves: pd.DataFrame, metric: str, reference: Mapping[str, 
 
 
 def curve_figure(curves: pd.DataFrame, folder: Path, profile: str, metric: str = "success",
-                 reference: Mapping[str, float] | None = None, stem: str | None = None) -> list[Path]:
+                 reference: Mapping[str, float] | None = None, stem: str | None = None,
+                 order: Sequence[str] = ()) -> list[Path]:
     """``metric`` vs env steps, one panel per task; ``reference`` values drawn as dashed lines."""
-    tasks = sorted(curves.task.unique())
+    tasks = in_order(curves.task, order)
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.4), squeeze=False)
     for ax, task in zip(axes[0], tasks):
         _plot_curves(ax, curves[curves.task == task], metric, reference)
@@ -65,12 +85,12 @@ def curve_figure(curves: pd.DataFrame, folder: Path, profile: str, metric: str =
 
 
 def embodiment_grid_figure(curves: pd.DataFrame, folder: Path, profile: str, metric: str = "score",
-                           stem: str = "embodiment_grid") -> list[Path]:
-    """Figure 13's layout: one row per environment variant, one column per RL embodiment."""
+                           stem: str = "embodiment_grid", order: Sequence[str] = ()) -> list[Path]:
+    """Figure 13's layout: one row per environment variant, one column per RL embodiment (in ``order``'s order)."""
     parts = curves.task.str.split(":", expand=True)
     curves = curves.assign(embodiment=parts[1], variant=parts[2])
     variants = sorted(curves.variant.unique(), key=lambda v: (v != "standard", v))
-    embodiments = list(dict.fromkeys(curves.sort_values("task").embodiment))
+    embodiments = list(dict.fromkeys(t.split(":")[1] for t in in_order(curves.task, order)))
     fig, axes = plt.subplots(len(variants), len(embodiments), figsize=(3.6 * len(embodiments), 3.0 * len(variants)),
                              squeeze=False)
     for i, variant in enumerate(variants):
@@ -88,12 +108,12 @@ def embodiment_grid_figure(curves: pd.DataFrame, folder: Path, profile: str, met
 
 
 def demo_count_figure(finals: pd.DataFrame, folder: Path, profile: str, metric: str = "success",
-                      stem: str = "demo_count") -> list[Path]:
-    """Figure 14's layout: final ``metric`` vs number of demos, one panel per task."""
-    tasks = sorted(finals.task.unique())
+                      stem: str = "demo_count", order: Sequence[str] = ()) -> list[Path]:
+    """Figure 14's layout: final ``metric`` vs number of demos, one panel per task (in ``order``'s order)."""
+    tasks = in_order(finals.task, order)
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.3), squeeze=False)
     for ax, task in zip(axes[0], tasks):
-        for method, g in finals[finals.task == task].groupby("method"):
+        for method, g in _methods(finals[finals.task == task]):
             counts = np.array(sorted(g.n_demos.unique()))
             vals = [g[g.n_demos == n][metric].to_numpy() for n in counts]
             mean = np.array([v.mean() for v in vals])

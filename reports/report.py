@@ -22,6 +22,7 @@ from reports.figures import (
     curve_figure,
     demo_count_figure,
     embodiment_grid_figure,
+    in_order,
     reward_curve_figure,
 )
 from reports.ordering import AT_FLOOR, FLOOR, check_ordering, ordering_markdown
@@ -55,11 +56,11 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
     metric = proto.metric
     published = PUBLISHED.get(proto.published, {})
     if proto.figure == "embodiment_grid":
-        figures = embodiment_grid_figure(curves, folder, profile, metric)
+        figures = embodiment_grid_figure(curves, folder, profile, metric, order=proto.tasks)
     elif proto.figure == "demo_count":
-        figures = demo_count_figure(finals, folder, profile, metric)
+        figures = demo_count_figure(finals, folder, profile, metric, order=proto.tasks)
     else:
-        figures = curve_figure(curves, folder, profile, metric, reference=published)
+        figures = curve_figure(curves, folder, profile, metric, reference=published, order=proto.tasks)
     results = list(iter_results(out, proto.name, profile))
     expected = len(proto.expand(profile))
 
@@ -75,7 +76,11 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
              f"| task | method | demos | n | env steps | {metric} mean [95% CI] | {metric} IQM [95% CI] | env return |"
              + (" paper |" if published else ""),
              "|---|---|---|---|---|---|---|---|" + ("---|" if published else "")]
-    for (task, method, n_demos), g in finals.groupby(["task", "method", "n_demos"]):
+    task_rank = {t: i for i, t in enumerate(in_order(finals.task, proto.tasks))}
+    method_rank = {m: i for i, m in enumerate(proto.methods)}
+    cells = sorted(finals.groupby(["task", "method", "n_demos"]), key=lambda kv: (
+        task_rank[kv[0][0]], method_rank.get(kv[0][1], len(method_rank)), kv[0][1], kv[0][2]))
+    for (task, method, n_demos), g in cells:
         s = summarize(g[metric].to_numpy())
         paper = f" {published[method]:.3f} |" if method in published else (" - |" if published else "")
         lines.append(f"| {task} | {method} | {n_demos or '-'} | {s['n']} | {int(g.step.max())} | {_fmt(s, 'mean')} "

@@ -39,3 +39,40 @@ def test_demo_count_figure(tmp_path):
     finals = c[c.step == 200]
     paths = demo_count_figure(finals, tmp_path, "small")
     assert paths[0].name == "demo_count.png" and paths[0].stat().st_size > 1000
+
+
+def _titles(monkeypatch):
+    """The panel titles of the next figure saved, in reading order (rows, then columns)."""
+    import reports.figures as figures
+
+    seen: list[list[str]] = []
+    real = figures.save_figure
+    monkeypatch.setattr(figures, "save_figure",
+                        lambda fig, folder, stem: (seen.append([ax.get_title() for ax in fig.axes]),
+                                                   real(fig, folder, stem))[1])
+    return seen
+
+
+def test_panels_follow_the_protocols_task_order_not_the_alphabet(tmp_path, monkeypatch):
+    seen = _titles(monkeypatch)
+    tasks = [f"xmagical/sweep-to-top:{e}:{v}" for v in ("standard", "diverse")
+             for e in ("gripper", "shortstick", "mediumstick", "longstick")]
+    embodiment_grid_figure(curves(tasks[::-1]), tmp_path, "smoke", order=tasks)
+    assert seen[-1][:4] == [f"standard — {e}" for e in ("gripper", "shortstick", "mediumstick", "longstick")]
+    c = curves(["xarm/peg-in-box:xarm:standard", "xarm/push:xarm:standard", "xarm/reach:xarm:standard"],
+               n_demos=(16, 32))
+    demo_count_figure(c[c.step == 200], tmp_path, "small", order=["xarm/reach", "xarm/push", "xarm/peg-in-box"])
+    assert [t.split(":")[0] for t in seen[-1]] == ["xarm/reach", "xarm/push", "xarm/peg-in-box"]
+    demo_count_figure(c[c.step == 200], tmp_path, "small")  # no order given: alphabetical
+    assert [t.split(":")[0] for t in seen[-1]] == ["xarm/peg-in-box", "xarm/push", "xarm/reach"]
+
+
+def test_legends_list_the_reference_first_then_the_methods_in_a_fixed_order(tmp_path, monkeypatch):
+    import reports.figures as figures
+
+    legends = []
+    real = figures.save_figure
+    monkeypatch.setattr(figures, "save_figure", lambda fig, folder, stem: (
+        legends.append([t.get_text() for t in fig.axes[0].get_legend().get_texts()]), real(fig, folder, stem))[1])
+    curve_figure(curves(["mujoco/state-pusher"], methods=("xirl", "lifs", "env_reward", "graphirl")), tmp_path, "s")
+    assert [t.split()[0] for t in legends[-1]] == ["env_reward", "graphirl", "xirl", "lifs"]

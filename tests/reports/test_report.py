@@ -38,11 +38,17 @@ def test_report_of_a_toy_protocol(tmp_path):
 def test_a_report_over_two_tasks_checks_each_tasks_models_on_that_task(tmp_path):
     out = tmp_path / "out"
     text = TOY.replace('name = "toy"', 'name = "toy-two"').replace(
-        'tasks = ["toy/reach"]', 'tasks = ["toy/reach:point", "toy/reach:slow"]').replace(
-        'demonstrator = "scripted"', 'demonstrator = "scripted"\nfractions = [0.5, 1.0]')
+        'tasks = ["toy/reach"]', 'tasks = ["toy/reach:slow", "toy/reach:point"]').replace(
+        'demonstrator = "scripted"', 'demonstrator = "scripted"\nfractions = [0.5, 1.0]').replace(
+        'methods = ["env_reward", "graphirl"]', 'methods = ["graphirl", "env_reward"]')
     proto = load_protocol(write(tmp_path, text))
     run_protocol(proto, "smoke", out, SerialExecutor())
     report = make_report(proto, "smoke", out).read_text()
+    # The final table follows the protocol's order of tasks and methods (as the paper's figures do).
+    rows = [line.split(" | ")[:3] for line in report.split("## Final success")[1].split("\n\n")[2].splitlines()[2:]]
+    assert rows == [["| toy/reach:slow:standard", "graphirl", "3"], ["| toy/reach:slow:standard", "graphirl", "6"],
+                    ["| toy/reach:slow:standard", "env_reward", "-"], ["| toy/reach:point:standard", "graphirl", "3"],
+                    ["| toy/reach:point:standard", "graphirl", "6"], ["| toy/reach:point:standard", "env_reward", "-"]]
     for task in ("toy/reach:point:standard", "toy/reach:slow:standard"):
         slug = task.replace("/", "-").replace(":", "-")
         for n in (3, 6):  # one offline check per fitted reward: each task and demo count
