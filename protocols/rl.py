@@ -4,6 +4,10 @@ The policy observes the task's state; the reward model sees what it consumes (bo
 state), which the task env puts into ``info`` at step time. Evaluation follows the reference:
 deterministic actions, env seed = run seed + 42, success latched over the episode, read from
 ``info`` at the episode's last step.
+
+Evaluation also keeps secondary measures where a task's ``info`` has them (``SECONDARY``): the
+distance to the goal and the 5 / 15 cm indicators at each episode's last step (not latched). They
+are not the paper's metric; they tell methods apart at budgets that leave every success at zero.
 """
 
 from __future__ import annotations
@@ -19,6 +23,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 from methods.base import ObsBatch, RewardModel
 from protocols.spec import RLConfig
+
+SECONDARY = {"distance": "final_distance", "success_05": "success_05", "success_15": "success_15"}
+"""``info`` key at an episode's last step -> name of its mean in an evaluation's results."""
 
 
 def _stack(infos: list[dict], key: str) -> np.ndarray | None:
@@ -68,6 +75,7 @@ def evaluate(policy: Any, make_env: Callable[[], Any], model: RewardModel | None
     """
     env = make_env()
     success, score, env_ret, steps_per_ep = [], [], [], []
+    secondary: dict[str, list[float]] = {}
     frames, boxes, states, rews = [], [], [], []
     try:
         obs, _ = env.reset(seed=seed)
@@ -86,6 +94,9 @@ def evaluate(policy: Any, make_env: Callable[[], Any], model: RewardModel | None
                 if "frames" in info:
                     frames.append(info["frames"])
             success.append(float(info["success"]))
+            for key, name in SECONDARY.items():
+                if key in info:
+                    secondary.setdefault(name, []).append(float(info[key]))
             score.append(float(info["score"]))
             env_ret.append(ret)
             steps_per_ep.append(n)
@@ -99,7 +110,8 @@ def evaluate(policy: Any, make_env: Callable[[], Any], model: RewardModel | None
         r = model.rewards(batch)
         learned = float(np.mean([seg.sum() for seg in np.split(r, np.cumsum(steps_per_ep)[:-1])]))
     return {"success": float(np.mean(success)), "score": float(np.mean(score)),
-            "env_return": float(np.mean(env_ret)), "learned_return": learned}
+            "env_return": float(np.mean(env_ret)), "learned_return": learned,
+            **{name: float(np.mean(v)) for name, v in secondary.items() if len(v) == episodes}}
 
 
 class EvalCurveCallback(BaseCallback):

@@ -40,8 +40,8 @@ def check_ordering(finals: pd.DataFrame, metric: str, ordering, floor: float = F
         for a, rel, b in ordering:
             if rel not in (">", ">="):
                 raise ValueError(f"ordering relation must be '>' or '>=', got {rel!r}")
-            xa = g.loc[g.method == a, metric].to_numpy(dtype=float)
-            xb = g.loc[g.method == b, metric].to_numpy(dtype=float)
+            xa = g.loc[g.method == a, metric].dropna().to_numpy(dtype=float)  # runs that recorded the metric
+            xb = g.loc[g.method == b, metric].dropna().to_numpy(dtype=float)
             row = {"task": task, "claim": f"{a} {rel} {b}", "n_a": len(xa), "n_b": len(xb),
                    "mean_a": float(xa.mean()) if len(xa) else float("nan"),
                    "mean_b": float(xb.mean()) if len(xb) else float("nan")}

@@ -12,10 +12,12 @@ from collections import Counter
 from datetime import UTC, datetime
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from methods.registry import get_learner, load_model
 from protocols.protocol import Protocol
+from protocols.rl import SECONDARY
 from protocols.runner import iter_results, results_folder
 from reports.figures import (
     COLORS,
@@ -45,6 +47,44 @@ def _reused_note(results: list) -> str:
         return ""
     return " " + "; ".join(f"{n} run{'s' if n > 1 else ''} reused from protocol `{p}` (identical computation)"
                            for p, n in sorted(sources.items())) + "."
+
+
+SECONDARY_MEANING = {
+    "final_distance": "the task's distance to the goal at the episode's last step (m, lower is better; L1 for the "
+                      "state Pusher, as its success indicator)",
+    "success_05": "that distance below 5 cm at the last step (not latched)",
+    "success_15": "that distance below 15 cm at the last step (not latched)",
+}
+
+
+def secondary_markdown(finals: pd.DataFrame, cells: list, profile: str, ordering) -> list[str]:
+    """The secondary measures' table (and the paper's ordering on ``success_15``), where runs recorded them.
+
+    Runs made before evaluation kept these measures (records without the columns) are left out of a cell's n.
+    """
+    names = [n for n in SECONDARY.values() if n in finals and finals[n].notna().any()]
+    if not names:
+        return []
+    lines = ["", "## Secondary measures (not the paper's metric)", "",
+             f"Profile `{profile}`; final evaluation, mean over the runs that recorded the measure [95% "
+             "percentile-bootstrap interval] (n runs). "
+             + "; ".join(f"`{n}`: {SECONDARY_MEANING[n]}" for n in names)
+             + ". They show how close each method gets where the paper's success indicator is still at zero; "
+             "they are not evidence for or against the paper's numbers.", "",
+             "| task | method | demos | " + " | ".join(f"`{n}`" for n in names) + " |",
+             "|---|---|---|" + "---|" * len(names)]
+    for (task, method, n_demos), g in cells:
+        vals = []
+        for n in names:
+            v = g[n].dropna().to_numpy() if n in g else np.array([])
+            s = summarize(v) if v.size else None
+            vals.append(f"{_fmt(s, 'mean')} ({s['n']})" if s else "-")
+        lines.append(f"| {task} | {method} | {n_demos or '-'} | " + " | ".join(vals) + " |")
+    if ordering and "success_15" in names:
+        table = check_ordering(finals, "success_15", ordering)
+        lines += ["", "The paper's ordering checked on `success_15` instead of the paper's metric (same test as "
+                  "above):", "", *ordering_markdown(table, "success_15")]
+    return lines
 
 
 def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = True) -> Path:
@@ -103,6 +143,7 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
                       "profile's budget (the env steps column above) neither method has been taken off zero, so "
                       "the row neither supports nor contradicts the paper; the budgets are in the deviations "
                       "below, and the offline reward check is this profile's evidence on the rewards themselves."]
+    lines += secondary_markdown(finals, cells, profile, ordering)
     lines += ["", f"![{metric}]({figures[0].name})", ""]
 
     # Reward models of this protocol, read back from the cache, for reward curves and the offline check.

@@ -34,7 +34,8 @@ class ToyReachEnv(gym.Env):
 
     def _info(self, r: float) -> dict:
         info = {"success": self.latched, "is_success": self.latched, "score": float(self.latched),
-                "env_reward": r, "boxes": np.stack([_box(self.pos), _box(self.goal)])}
+                "env_reward": r, "boxes": np.stack([_box(self.pos), _box(self.goal)]),
+                "distance": float(np.linalg.norm(self.pos - self.goal))}
         if self.frame_views:
             img = np.zeros((len(self.frame_views), self.image_size, self.image_size, 3), np.uint8)
             i, j = (np.clip(self.pos, 0, 0.999) * self.image_size).astype(int)

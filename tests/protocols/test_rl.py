@@ -64,3 +64,20 @@ def test_evaluate_latches_success_and_is_seeded():
     a, b = (evaluate(ExpertAgent(0.5), make_env, CountingModel(), 3, seed=7) for _ in range(2))
     assert a == b
     assert np.isfinite(good["learned_return"])
+
+
+def test_evaluate_keeps_the_secondary_measures_a_task_logs():
+    import gymnasium as gym
+
+    class Within15(gym.Wrapper):  # a task that also logs a 15 cm indicator, as Push and the state Pusher do
+        def step(self, action):
+            obs, r, term, trunc, info = self.env.step(action)
+            return obs, r, term, trunc, {**info, "success_15": info["distance"] < 0.15}
+
+    good = evaluate(ExpertAgent(1.0), make_env, None, episodes=3, seed=42)
+    idle = evaluate(ExpertAgent(0.0), make_env, None, episodes=3, seed=42)
+    assert good["final_distance"] < 0.05 < 0.3 < idle["final_distance"]
+    assert "success_15" not in good and "success_05" not in good  # only what the task's info has
+    slow = evaluate(ExpertAgent(0.02), lambda: Within15(make_env()), None, episodes=3, seed=42)
+    fast = evaluate(ExpertAgent(1.0), lambda: Within15(make_env()), None, episodes=3, seed=42)
+    assert slow["success_15"] == 0.0 and fast["success_15"] == 1.0

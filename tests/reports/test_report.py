@@ -33,6 +33,26 @@ def test_report_of_a_toy_protocol(tmp_path):
     assert set(frame.reused_from) == {"toy"} and set(frame.method) == {"env_reward", "graphirl"}
     for name in ("success_vs_steps.png", "success_vs_steps.pdf"):
         assert (path.parent / name).stat().st_size > 0
+    # The toy task logs its distance to the goal: the report shows it as a secondary measure.
+    assert "## Secondary measures (not the paper's metric)" in text and "`final_distance`" in text
+    assert "final_distance" in frame and frame.final_distance.notna().all()
+
+
+def test_secondary_measures_count_only_the_runs_that_recorded_them():
+    import numpy as np
+
+    from reports.report import secondary_markdown
+
+    rows = [{"task": "t", "method": m, "n_demos": 0, "seed": s, "success": 0.0,
+             "success_15": np.nan if s == 0 else v, "final_distance": 0.3 - v / 10}
+            for m, v in (("env_reward", 0.9), ("graphirl", 0.5), ("xirl", 0.1)) for s in range(5)]
+    finals = pd.DataFrame(rows)
+    cells = list(finals.groupby(["task", "method", "n_demos"]))
+    text = "\n".join(secondary_markdown(finals, cells, "small", [("graphirl", ">", "xirl")]))
+    line = next(x for x in text.splitlines() if x.startswith("| t | graphirl |"))
+    assert line == "| t | graphirl | - | 0.25 [0.25, 0.25] (5) | 0.50 [0.50, 0.50] (4) |"
+    assert "| t | graphirl > xirl | 0.500 vs 0.100 | 4 / 4 |" in text  # the run without success_15 is left out
+    assert secondary_markdown(finals.drop(columns=["success_15", "final_distance"]), cells, "small", None) == []
 
 
 def test_a_report_over_two_tasks_checks_each_tasks_models_on_that_task(tmp_path):
