@@ -114,6 +114,28 @@ def evaluate(policy: Any, make_env: Callable[[], Any], model: RewardModel | None
             **{name: float(np.mean(v)) for name, v in secondary.items() if len(v) == episodes}}
 
 
+class ZeroActionPolicy:
+    """Always the zero action (clipped into the action space): the arm or agent never moves on its own.
+
+    Evaluated on a run's own evaluation episodes it gives the chance level of that run's numbers: what a
+    task scores when the object starts at the goal, or drifts there, without any policy.
+    """
+
+    def __init__(self, action_space: Any):
+        self.action = np.clip(np.zeros(action_space.shape, action_space.dtype), action_space.low, action_space.high)
+
+    def predict(self, obs: Any, deterministic: bool = True) -> tuple[np.ndarray, None]:
+        return self.action, None
+
+
+def zero_action_evaluation(make_env: Callable[[], Any], rl: RLConfig, seed: int) -> dict[str, float]:
+    """``evaluate`` of ``ZeroActionPolicy`` on the episodes a run of ``seed`` is evaluated on."""
+    env = make_env()
+    policy = ZeroActionPolicy(env.action_space)
+    env.close()
+    return evaluate(policy, make_env, None, rl.eval_episodes, seed + rl.eval_seed_offset)
+
+
 class EvalCurveCallback(BaseCallback):
     """Evaluates every ``eval_every`` env steps (and before training) and keeps the curve."""
 

@@ -70,7 +70,8 @@ def secondary_markdown(finals: pd.DataFrame, cells: list, profile: str, ordering
              "percentile-bootstrap interval] (n runs). "
              + "; ".join(f"`{n}`: {SECONDARY_MEANING[n]}" for n in names)
              + ". They show how close each method gets where the paper's success indicator is still at zero; "
-             "they are not evidence for or against the paper's numbers.", "",
+             "they are not evidence for or against the paper's numbers. Cells whose runs were all made before "
+             "evaluation kept these measures have no row.", "",
              "| task | method | demos | " + " | ".join(f"`{n}`" for n in names) + " |",
              "|---|---|---|" + "---|" * len(names)]
     for (task, method, n_demos), g in cells:
@@ -79,11 +80,45 @@ def secondary_markdown(finals: pd.DataFrame, cells: list, profile: str, ordering
             v = g[n].dropna().to_numpy() if n in g else np.array([])
             s = summarize(v) if v.size else None
             vals.append(f"{_fmt(s, 'mean')} ({s['n']})" if s else "-")
-        lines.append(f"| {task} | {method} | {n_demos or '-'} | " + " | ".join(vals) + " |")
+        if any(v != "-" for v in vals):  # a cell whose runs all predate these measures has no row
+            lines.append(f"| {task} | {method} | {n_demos or '-'} | " + " | ".join(vals) + " |")
     if ordering and "success_15" in names:
         table = check_ordering(finals, "success_15", ordering)
         lines += ["", "The paper's ordering checked on `success_15` instead of the paper's metric (same test as "
                   "above):", "", *ordering_markdown(table, "success_15")]
+    return lines
+
+
+def zero_action_markdown(results: list, order, metric: str, profile: str) -> list[str]:
+    """What a policy that never acts scores on each task, on the same evaluation episodes as the runs' seeds."""
+    from protocols.rl import zero_action_evaluation
+    from protocols.spec import RunSpec
+    from tasks import get_task
+
+    rl_of: dict[tuple[str, int], object] = {}
+    for res in results:
+        spec = RunSpec.from_json(res.spec)
+        rl_of.setdefault((spec.task, spec.seed), spec.rl)
+    rows = []
+    for (name, seed), rl in sorted(rl_of.items()):
+        task = get_task(name)
+        tspec = task.resolve(name)
+        rows.append({"task": name, "seed": seed,
+                     **zero_action_evaluation(lambda task=task, tspec=tspec: task.make_env(tspec), rl, seed)})
+    frame = pd.DataFrame(rows)
+    extra = [n for n in SECONDARY.values() if n in frame]
+    lines = ["", "## Zero-action reference", "",
+             f"A policy whose action is always zero, evaluated on the episodes each seed's runs are evaluated on "
+             f"(profile `{profile}`, n = seeds): the chance level of the numbers above. A method at or near it has "
+             "not learned to act on the task at this budget, whatever its mean.", "",
+             "| " + " | ".join(["task", "n", f"{metric} mean [95% CI]", "env return", *(f"`{n}`" for n in extra)])
+             + " |", "|---|---|---|---|" + "---|" * len(extra)]
+    for task in in_order(frame.task, order):
+        g = frame[frame.task == task]
+        s = summarize(g[metric].to_numpy())
+        means = ["-" if g[n].isna().all() else f"{g[n].mean():.2f}" for n in extra]
+        lines.append("| " + " | ".join([task, str(s["n"]), _fmt(s, "mean"), f"{g.env_return.mean():.1f}", *means])
+                     + " |")
     return lines
 
 
@@ -144,6 +179,7 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
                       "the row neither supports nor contradicts the paper; the budgets are in the deviations "
                       "below, and the offline reward check is this profile's evidence on the rewards themselves."]
     lines += secondary_markdown(finals, cells, profile, ordering)
+    lines += zero_action_markdown(results, proto.tasks, metric, profile)
     lines += ["", f"![{metric}]({figures[0].name})", ""]
 
     # Reward models of this protocol, read back from the cache, for reward curves and the offline check.

@@ -81,3 +81,18 @@ def test_evaluate_keeps_the_secondary_measures_a_task_logs():
     slow = evaluate(ExpertAgent(0.02), lambda: Within15(make_env()), None, episodes=3, seed=42)
     fast = evaluate(ExpertAgent(1.0), lambda: Within15(make_env()), None, episodes=3, seed=42)
     assert slow["success_15"] == 0.0 and fast["success_15"] == 1.0
+
+
+def test_zero_action_reference_never_moves_and_uses_the_runs_evaluation_episodes():
+    from protocols.rl import ZeroActionPolicy, zero_action_evaluation
+    from protocols.spec import RLConfig
+
+    rl = RLConfig(total_steps=10, eval_every=10, eval_episodes=3, learning_starts=1)
+    ref = zero_action_evaluation(make_env, rl, seed=0)
+    assert ref["success"] == 0.0 and ref["learned_return"] != ref["learned_return"]  # no model: nan
+    env = make_env()
+    obs, _ = env.reset(seed=0 + rl.eval_seed_offset)
+    start = float(obs[4])  # the toy's observation ends with the distance to the goal
+    first = evaluate(ZeroActionPolicy(env.action_space), make_env, None, 1, seed=rl.eval_seed_offset)
+    assert abs(first["final_distance"] - start) < 1e-6  # it never moved
+    assert zero_action_evaluation(make_env, rl, seed=1) != ref  # another seed: other episodes

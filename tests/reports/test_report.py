@@ -36,6 +36,9 @@ def test_report_of_a_toy_protocol(tmp_path):
     # The toy task logs its distance to the goal: the report shows it as a secondary measure.
     assert "## Secondary measures (not the paper's metric)" in text and "`final_distance`" in text
     assert "final_distance" in frame and frame.final_distance.notna().all()
+    # The chance level: a zero-action policy on the same evaluation episodes, one per seed.
+    assert "## Zero-action reference" in text
+    assert "| toy/reach:point:standard | 2 | 0.00 [0.00, 0.00] |" in text
 
 
 def test_secondary_measures_count_only_the_runs_that_recorded_them():
@@ -46,11 +49,13 @@ def test_secondary_measures_count_only_the_runs_that_recorded_them():
     rows = [{"task": "t", "method": m, "n_demos": 0, "seed": s, "success": 0.0,
              "success_15": np.nan if s == 0 else v, "final_distance": 0.3 - v / 10}
             for m, v in (("env_reward", 0.9), ("graphirl", 0.5), ("xirl", 0.1)) for s in range(5)]
+    rows += [{"task": "t", "method": "lifs", "n_demos": 0, "seed": s, "success": 0.0} for s in range(3)]  # older
     finals = pd.DataFrame(rows)
     cells = list(finals.groupby(["task", "method", "n_demos"]))
     text = "\n".join(secondary_markdown(finals, cells, "small", [("graphirl", ">", "xirl")]))
     line = next(x for x in text.splitlines() if x.startswith("| t | graphirl |"))
     assert line == "| t | graphirl | - | 0.25 [0.25, 0.25] (5) | 0.50 [0.50, 0.50] (4) |"
+    assert "| t | lifs |" not in text  # its runs predate the measures: no row of dashes
     assert "| t | graphirl > xirl | 0.500 vs 0.100 | 4 / 4 |" in text  # the run without success_15 is left out
     assert secondary_markdown(finals.drop(columns=["success_15", "final_distance"]), cells, "small", None) == []
 
