@@ -47,9 +47,11 @@ def _methods(curves: pd.DataFrame):
 
 
 def save_figure(fig, folder: Path, stem: str) -> list[Path]:
+    """Save ``fig`` as ``stem``.png and .pdf in ``folder`` and close it; the PDF carries no creation date, so an
+    unchanged figure is an unchanged file (a regenerated report's diff shows only what changed)."""
     paths = [folder / f"{stem}.png", folder / f"{stem}.pdf"]
     for p in paths:
-        fig.savefig(p, dpi=150, bbox_inches="tight")
+        fig.savefig(p, dpi=150, bbox_inches="tight", metadata={"CreationDate": None} if p.suffix == ".pdf" else None)
     plt.close(fig)
     return paths
 

@@ -12,13 +12,13 @@ from collections import Counter
 from datetime import UTC, datetime
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
-from methods.registry import get_learner, load_model
+from methods.registry import get_learner
 from protocols.protocol import Protocol
 from protocols.rl import SECONDARY
 from protocols.runner import iter_results, results_folder
+from reports import offline
 from reports.figures import (
     COLORS,
     curve_figure,
@@ -30,7 +30,6 @@ from reports.figures import (
 from reports.ordering import AT_FLOOR, FLOOR, check_ordering, ordering_markdown
 from reports.published import CLAIMS, ORDERINGS, PUBLISHED
 from reports.results import curves_frame, finals_frame
-from reports.reward_curves import kendall_tau_on_demos
 from reports.stats import summarize
 
 __all__ = ["COLORS", "make_report"]
@@ -77,7 +76,7 @@ def secondary_markdown(finals: pd.DataFrame, cells: list, profile: str, ordering
     for (task, method, n_demos), g in cells:
         vals = []
         for n in names:
-            v = g[n].dropna().to_numpy() if n in g else np.array([])
+            v = g[n].dropna().to_numpy()
             s = summarize(v) if v.size else None
             vals.append(f"{_fmt(s, 'mean')} ({s['n']})" if s else "-")
         if any(v != "-" for v in vals):  # a cell whose runs all predate these measures has no row
@@ -123,7 +122,11 @@ def zero_action_markdown(results: list, order, metric: str, profile: str) -> lis
 
 
 def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = True) -> Path:
-    """Write ``report.md``, ``results.parquet`` and the figures into the protocol's results folder."""
+    """Write ``report.md``, ``results.parquet`` and the figures into the protocol's results folder.
+
+    ``offline_check``: measure the offline reward check's missing rows from the cached models and redraw the
+    reward curves; False shows the stored rows (and earlier drawings) only.
+    """
     folder = results_folder(out, proto.name, profile)
     curves = curves_frame(out, proto.name, profile)
     curves.to_parquet(folder / "results.parquet", index=False)
@@ -182,46 +185,34 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
     lines += zero_action_markdown(results, proto.tasks, metric, profile)
     lines += ["", f"![{metric}]({figures[0].name})", ""]
 
-    # Reward models of this protocol, read back from the cache, for reward curves and the offline check.
-    # One model per (task, method, demo count): a protocol over several tasks (fig14) fits each method once per task
-    # and demo count, and a model scores only observations of the task it was fitted on.
-    models: dict[tuple[str, str, int], tuple] = {}
-    for res in results:
-        if not res.spec.get("demos"):
-            continue
-        key = (res.spec["task"], res.spec["method"], int(res.spec["demos"]["n"]))
-        if key not in models:
-            mfolder = Path(out) / "cache" / "models" / f"{key[1]}-{res.reward_model['fit_key']}"
-            if (mfolder / "model.json").exists():
-                models[key] = (load_model(mfolder), res.spec)
-    if models and offline_check:
+    # The offline reward check: one row per fitted reward (task, method, demo count), kept in offline_check.json so
+    # that clearing the model cache loses no measured row; a model scores only observations of its own task.
+    rows, models = offline.offline_check(results, out, folder, measure=offline_check)
+    if rows:
         lines += ["## Offline reward check", "",
                   "Kendall's τ between the learned reward and time on 16 fresh successful demos (seeds disjoint "
                   "from training), one row per fitted reward (the first fit seed of each task, method and demo "
-                  "count), and the figure of reward along two successful and one failed episode (per method, the "
-                  "reward fitted on the most demos).", "",
-                  "| task | method | demos | demonstrator | τ mean | τ min |", "|---|---|---|---|---|---|"]
-        for (task, method, n), (model, spec) in sorted(models.items()):
-            demos = spec["demos"]
-            tau = kendall_tau_on_demos(model, task, demos["demonstrator"], views=tuple(demos["views"]),
-                                       image_size=demos["image_size"])
-            lines.append(f"| {task} | {method} | {n} | {demos['demonstrator']} | {tau['tau_mean']:.3f} "
-                         f"| {tau['tau_min']:.3f} |")
-        tasks = sorted({task for task, _, _ in models})
-        lines.append("")
+                  f"count), kept in `{offline.OFFLINE_FILE}`: a row is measured once, from the model in the results' "
+                  "cache, and kept while its fit is in the results (the `measured` column says when). Below it, reward "
+                  "along two successful and one failed episode (per method, the reward fitted on the most demos).",
+                  "", *offline.rows_markdown(rows, proto.tasks, proto.methods), ""]
+        tasks = in_order({r["task"] for r in rows}, proto.tasks)
         for task in tasks:
+            slug = re.sub(r"[^a-z0-9]+", "-", task).strip("-")
+            stem = "reward_curves" if len(tasks) == 1 else f"reward_curves_{slug}"
             of_task: dict[str, tuple] = {}
             for (t, m, _n), mv in sorted(models.items()):  # ascending demo count: the last one kept is the largest
                 if t == task:
                     of_task[m] = mv
-            first = next(iter(of_task.values()))[1]
-            vision = any("frames" in get_learner(m).consumes for m in of_task)
-            slug = re.sub(r"[^a-z0-9]+", "-", task).strip("-")
-            stem = "reward_curves" if len(tasks) == 1 else f"reward_curves_{slug}"
-            rc = reward_curve_figure({m: mv[0] for m, mv in of_task.items()}, task, folder, stem=stem,
-                                     views=tuple(first["demos"]["views"]) if vision else (),
-                                     image_size=first["demos"]["image_size"])
-            lines += [f"![reward curves, {task}]({rc[0].name})", ""]
+            if of_task and offline_check:
+                first = next(iter(of_task.values()))[1]
+                vision = any("frames" in get_learner(m).consumes for m in of_task)
+                reward_curve_figure({m: mv[0] for m, mv in of_task.items()}, task, folder, stem=stem,
+                                    views=tuple(first["demos"]["views"]) if vision else (),
+                                    image_size=first["demos"]["image_size"])
+            elif not (folder / f"{stem}.png").exists():
+                continue  # no model to draw from and no earlier drawing
+            lines += [f"![reward curves, {task}]({stem}.png)", ""]
 
     timings = pd.DataFrame([{"method": r.spec["method"], **r.timings} for r in results])
     lines += ["## Time", "", f"Median seconds per run (profile `{profile}`), on {results[0].host}:", "",

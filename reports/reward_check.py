@@ -48,7 +48,7 @@ from methods.base import ObsBatch, RewardModel  # noqa: E402
 from methods.registry import get_learner, load_model  # noqa: E402
 from protocols.runner import fit_reward, model_folder  # noqa: E402
 from protocols.spec import DemoSelection, RLConfig, RunSpec  # noqa: E402
-from reports.report import COLORS  # noqa: E402
+from reports.figures import COLORS, save_figure  # noqa: E402
 from reports.reward_curves import Episode, SlowedPolicy, rollout  # noqa: E402
 from tasks import get_task  # noqa: E402
 from tasks.demos import DemoRequest, DemoSet, load_or_collect  # noqa: E402
@@ -366,11 +366,7 @@ def reward_curve_figure(models: Mapping[str, RewardModel], episodes: Sequence[Ep
         ax.legend(fontsize=8)
     if title:
         fig.suptitle(f"reward along episodes: {title}", fontsize=10, y=1.03)
-    paths = [folder / "reward_curves.png", folder / "reward_curves.pdf"]
-    for p in paths:
-        fig.savefig(p, dpi=150, bbox_inches="tight")
-    plt.close(fig)
-    return paths
+    return save_figure(fig, folder, "reward_curves")
 
 
 def _markdown(result: CheckResult, doc: dict) -> str:

@@ -21,6 +21,13 @@ def test_curve_figure_with_reference_lines(tmp_path):
     assert [p.suffix for p in paths] == [".png", ".pdf"] and all(p.stat().st_size > 1000 for p in paths)
 
 
+def test_the_same_figure_drawn_again_is_the_same_file(tmp_path):
+    # A regenerated report's diff then shows only the figures whose data changed.
+    first = [p.read_bytes() for p in curve_figure(curves(["toy/reach"]), tmp_path, "small")]
+    again = [p.read_bytes() for p in curve_figure(curves(["toy/reach"]), tmp_path, "small")]
+    assert first == again
+
+
 def test_embodiment_grid_rows_are_variants_columns_embodiments(tmp_path, monkeypatch):
     import matplotlib.pyplot as plt
 
