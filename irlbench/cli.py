@@ -98,7 +98,9 @@ def cmd_fit(args) -> int:
                                                   file=sys.stderr))
     folder = model.save(args.out / "models" / f"{args.method}-{demos.key}-s{args.fit_seed}")
     tau = kendall_tau_on_demos(model, args.task, req.demonstrator, views=req.views, image_size=req.image_size)
-    print(f"saved {folder}; Kendall tau on 16 held-out demos: mean {tau['tau_mean']:.3f}, min {tau['tau_min']:.3f}")
+    spread = f"; embedding spread {tau['spread']:.3f}" if "spread" in tau else ""
+    print(f"saved {folder}; Kendall tau on 16 held-out demos: mean {tau['tau_mean']:.3f}, min {tau['tau_min']:.3f}"
+          + spread)
     return 0
 
 

@@ -9,7 +9,9 @@ written to ``offline_check.json`` in the protocol's results folder, and the next
 * measures the rows it lacks from the models still in the cache (when measuring is on), and
 * drops rows whose fit no run of the folder uses any more.
 
-A row records which check produced it (``check``) and when (``measured``).
+A row records which check produced it (``check``) and when (``measured``); ``spread`` (the embedding's
+relative spread, ``reports.reward_curves.embedding_spread``) is None for rows measured before it existed
+and for rewards without an embedding.
 """
 
 from __future__ import annotations
@@ -61,6 +63,9 @@ def load_rows(folder: Path) -> dict[Key, dict[str, Any]]:
     for i, row in enumerate(rows):
         bad = [k for k, t in FIELDS.items() if not isinstance(row, dict) or not isinstance(row.get(k), t)
                or isinstance(row.get(k), bool)]
+        if isinstance(row, dict) and row.get("spread") is not None and (
+                not isinstance(row["spread"], int | float) or isinstance(row["spread"], bool)):
+            bad.append("spread")
         if bad:
             raise ConfigError(f"{path} row {i} lacks or mistypes {', '.join(bad)}; {fix}")
         out[(row["task"], row["method"], row["demos"])] = row
@@ -127,7 +132,7 @@ def offline_check(results: Sequence, out: Path, folder: Path, measure: bool = Tr
                                        image_size=demos["image_size"])
             rows[key] = {"task": key[0], "method": key[1], "demos": key[2], "demonstrator": demos["demonstrator"],
                          "fit_key": cached_fit[key], "tau_mean": tau["tau_mean"],
-                         "tau_min": tau["tau_min"], "n": tau["n"], "check": CHECK,
+                         "tau_min": tau["tau_min"], "spread": tau.get("spread"), "n": tau["n"], "check": CHECK,
                          "measured": f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC"}
         elif key not in rows and row is not None and row["fit_key"] in keys:
             rows[key] = row  # made by another check and its model is gone: keep what was measured
@@ -141,13 +146,16 @@ def rows_markdown(rows: Sequence[dict[str, Any]], task_order: Sequence[str], met
     """The offline check's table, in the protocol's order of tasks and methods, then by demo count."""
     task_rank = {t: i for i, t in enumerate(in_order([r["task"] for r in rows], task_order))}
     method_rank = {m: i for i, m in enumerate(method_order)}
-    lines = ["| task | method | demos | demonstrator | τ mean | τ min | measured |", "|---|---|---|---|---|---|---|"]
+    lines = ["| task | method | demos | demonstrator | τ mean | τ min | spread | measured |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in sorted(rows, key=lambda r: (task_rank[r["task"]], method_rank.get(r["method"], len(method_rank)),
                                          r["method"], r["demos"])):
         lines.append(f"| {r['task']} | {r['method']} | {r['demos']} | {r['demonstrator']} | {_f(r['tau_mean'])} "
-                     f"| {_f(r['tau_min'])} | {r['measured']} |")
+                     f"| {_f(r['tau_min'])} | {_f(r.get('spread'))} | {r['measured']} |")
     return lines
 
 
-def _f(x: float) -> str:
+def _f(x: float | None) -> str:
+    if x is None:
+        return "-"
     return "nan" if isinstance(x, float) and math.isnan(x) else f"{x:.3f}"

@@ -193,7 +193,10 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
                   "Kendall's τ between the learned reward and time on 16 fresh successful demos (seeds disjoint "
                   "from training), one row per fitted reward (the first fit seed of each task, method and demo "
                   f"count), kept in `{offline.OFFLINE_FILE}`: a row is measured once, from the model in the results' "
-                  "cache, and kept while its fit is in the results (the `measured` column says when). Below it, reward "
+                  "cache, and kept while its fit is in the results (the `measured` column says when). `spread`: the "
+                  "embedding's mean per-dimension standard deviation over those demos' frames ÷ its mean norm; near "
+                  "0 the embedding has collapsed and its reward is noise times the scale (- where not measured). "
+                  "Below it, reward "
                   "along two successful and one failed episode (per method, the reward fitted on the most demos).",
                   "", *offline.rows_markdown(rows, proto.tasks, proto.methods), ""]
         tasks = in_order({r["task"] for r in rows}, proto.tasks)

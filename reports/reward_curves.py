@@ -87,12 +87,30 @@ def example_episodes(spec: str, seed: int = 1000, views: tuple[str, ...] = (), i
 
 def kendall_tau_on_demos(model: RewardModel, spec: str, demonstrator: str, n: int = 16, seed: int = 100_000,
                          views: tuple[str, ...] = (), image_size: int = 84) -> dict[str, float]:
-    """Kendall's τ between reward and time on ``n`` fresh successful demos (seeds disjoint from training)."""
+    """Kendall's τ between reward and time on ``n`` fresh successful demos (seeds disjoint from training).
+
+    Returns ``tau_mean``, ``tau_min`` and ``n``; for a model with an embedding (``embed``) also
+    ``spread``: the embedding's mean per-dimension standard deviation over all the demos' frames divided
+    by its mean norm. Near 0 the embedding has collapsed to a point, and its distance-to-goal reward is
+    the scale times noise (a pull-only loss such as LIFS's can do that); scale-free, so methods compare.
+    """
     demos = collect_demos(DemoRequest(spec=spec, n=n, seed=seed, demonstrator=demonstrator, views=views,
                                       image_size=image_size))
-    taus = []
+    taus, embs = [], []
     for traj in demos:
-        r = model.rewards(ObsBatch.from_trajectory(traj))
+        batch = ObsBatch.from_trajectory(traj)
+        r = model.rewards(batch)
         taus.append(kendalltau(np.arange(len(r)), r).statistic)
+        if hasattr(model, "embed"):
+            embs.append(model.embed(batch))
     taus_arr = np.asarray(taus, dtype=float)
-    return {"tau_mean": float(np.nanmean(taus_arr)), "tau_min": float(np.nanmin(taus_arr)), "n": len(taus)}
+    out = {"tau_mean": float(np.nanmean(taus_arr)), "tau_min": float(np.nanmin(taus_arr)), "n": len(taus)}
+    if embs:
+        out["spread"] = embedding_spread(np.concatenate(embs))
+    return out
+
+
+def embedding_spread(embs: np.ndarray) -> float:
+    """Mean per-dimension standard deviation of embeddings (N, E) over their mean L2 norm (0 when all are 0)."""
+    norm = float(np.linalg.norm(embs, axis=1).mean())
+    return float(embs.std(0).mean() / norm) if norm > 0 else 0.0

@@ -45,6 +45,7 @@ def test_rows_survive_a_cleared_model_cache_and_are_not_measured_again(ran, tmp_
     stored = json.loads((folder / offline.OFFLINE_FILE).read_text())["rows"]
     fit_keys = {r.reward_model["fit_key"] for r in iter_results(out, "toy", "smoke") if r.spec.get("demos")}
     assert {r["fit_key"] for r in stored} <= fit_keys and len(stored) == 2
+    assert all(r["spread"] > 0.01 for r in stored)  # graphirl's embedding is measured for collapse too
 
     def must_not_measure(*a, **k):
         raise AssertionError("a stored row was measured again")
@@ -81,3 +82,13 @@ def test_a_corrupt_record_is_refused_and_the_report_is_left_alone(ran, tmp_path,
         make_report(proto, "smoke", out)
     assert (folder / "report.md").read_text() == before
     assert (folder / offline.OFFLINE_FILE).read_text() == content  # not overwritten either
+
+
+def test_a_mistyped_optional_field_is_refused_too(ran, tmp_path):
+    proto, out, folder = _copy(ran, tmp_path)
+    make_report(proto, "smoke", out)
+    doc = json.loads((folder / offline.OFFLINE_FILE).read_text())
+    doc["rows"][1]["spread"] = "wide"
+    (folder / offline.OFFLINE_FILE).write_text(json.dumps(doc))
+    with pytest.raises(ConfigError, match=r"row 1 lacks or mistypes spread"):
+        offline.load_rows(folder)

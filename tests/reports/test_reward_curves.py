@@ -1,7 +1,7 @@
 import numpy as np
 
 from methods.registry import get_learner
-from reports.reward_curves import example_episodes, kendall_tau_on_demos
+from reports.reward_curves import embedding_spread, example_episodes, kendall_tau_on_demos
 from tasks.demos import DemoRequest, collect_demos
 
 
@@ -24,5 +24,15 @@ def test_kendall_tau_separates_a_trained_reward_from_a_shuffled_one():
         def rewards(self, batch):
             return -model.rewards(batch)
 
-    assert kendall_tau_on_demos(Reversed(), "toy/reach", "scripted", n=6)["tau_mean"] < -0.7
-    assert np.isfinite(tau["tau_min"])
+    reversed_tau = kendall_tau_on_demos(Reversed(), "toy/reach", "scripted", n=6)
+    assert reversed_tau["tau_mean"] < -0.7 and "spread" not in reversed_tau  # no embedding, no spread
+    assert np.isfinite(tau["tau_min"]) and tau["spread"] > 0.01  # a trained embedding that moves along the demos
+
+
+def test_embedding_spread_tells_a_collapsed_embedding_from_a_spread_one():
+    rng = np.random.default_rng(0)
+    point = np.ones((200, 32)) + 1e-4 * rng.normal(size=(200, 32))  # every frame at (nearly) one point
+    spread = rng.normal(size=(200, 32))
+    assert embedding_spread(point) < 1e-3 < 0.1 < embedding_spread(spread)
+    assert embedding_spread(np.zeros((5, 4))) == 0.0
+    assert abs(embedding_spread(10 * spread) - embedding_spread(spread)) < 1e-9  # scale-free
