@@ -98,8 +98,8 @@ def fits_of(results: Iterable) -> dict[Key, list[tuple[str, dict]]]:
 
 
 def offline_check(results: Sequence, out: Path, folder: Path, measure: bool = True
-                  ) -> tuple[list[dict[str, Any]], dict[Key, tuple[Any, dict]]]:
-    """The offline check's rows for a protocol's results, and the reward models still in the cache.
+                  ) -> tuple[list[dict[str, Any]], dict[Key, tuple[Path, dict]]]:
+    """The offline check's rows for a protocol's results, and where their reward models are still cached.
 
     Args:
         results: the protocol's run results (``protocols.runner.iter_results``).
@@ -108,12 +108,13 @@ def offline_check(results: Sequence, out: Path, folder: Path, measure: bool = Tr
         measure: measure the rows that are not stored, from the cached models; False: stored rows only.
 
     Returns:
-        ``(rows, models)``: one row per fitted reward that has one (stored or measured now), and per
-        (task, method, demos) the first cached model of its fits with that fit's run spec.
+        ``(rows, cached)``: one row per fitted reward that has one (stored or measured now), and per
+        (task, method, demos) the model folder of the first cached one of its fits with that fit's run spec
+        (load it with ``methods.registry.load_model``). Only the models measured now are loaded.
     """
     stored = load_rows(folder)
     rows: dict[Key, dict[str, Any]] = {}
-    models: dict[Key, tuple[Any, dict]] = {}
+    cached: dict[Key, tuple[Path, dict]] = {}
     cached_fit: dict[Key, str] = {}
     for key, fits in fits_of(results).items():
         keys = [k for k, _ in fits]
@@ -123,13 +124,13 @@ def offline_check(results: Sequence, out: Path, folder: Path, measure: bool = Tr
         for fit_key, spec in fits:
             mfolder = Path(out) / "cache" / "models" / f"{key[1]}-{fit_key}"
             if (mfolder / "model.json").exists():
-                models[key], cached_fit[key] = (load_model(mfolder), spec), fit_key
+                cached[key], cached_fit[key] = (mfolder, spec), fit_key
                 break
-        if key not in rows and measure and key in models:
-            model, spec = models[key]
+        if key not in rows and measure and key in cached:
+            mfolder, spec = cached[key]
             demos = spec["demos"]
-            tau = kendall_tau_on_demos(model, key[0], demos["demonstrator"], views=tuple(demos["views"]),
-                                       image_size=demos["image_size"])
+            tau = kendall_tau_on_demos(load_model(mfolder), key[0], demos["demonstrator"],
+                                       views=tuple(demos["views"]), image_size=demos["image_size"])
             rows[key] = {"task": key[0], "method": key[1], "demos": key[2], "demonstrator": demos["demonstrator"],
                          "fit_key": cached_fit[key], "tau_mean": tau["tau_mean"],
                          "tau_min": tau["tau_min"], "spread": tau.get("spread"), "n": tau["n"], "check": CHECK,
@@ -138,7 +139,7 @@ def offline_check(results: Sequence, out: Path, folder: Path, measure: bool = Tr
             rows[key] = row  # made by another check and its model is gone: keep what was measured
     if rows or stored:
         save_rows(folder, rows.values())
-    return list(rows.values()), models
+    return list(rows.values()), cached
 
 
 def rows_markdown(rows: Sequence[dict[str, Any]], task_order: Sequence[str], method_order: Sequence[str]

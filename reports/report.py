@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from methods.registry import get_learner
+from methods.registry import get_learner, load_model
 from protocols.protocol import Protocol
 from protocols.rl import SECONDARY
 from protocols.runner import iter_results, results_folder
@@ -187,7 +187,7 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
 
     # The offline reward check: one row per fitted reward (task, method, demo count), kept in offline_check.json so
     # that clearing the model cache loses no measured row; a model scores only observations of its own task.
-    rows, models = offline.offline_check(results, out, folder, measure=offline_check)
+    rows, cached = offline.offline_check(results, out, folder, measure=offline_check)
     if rows:
         lines += ["## Offline reward check", "",
                   "Kendall's τ between the learned reward and time on 16 fresh successful demos (seeds disjoint "
@@ -204,13 +204,13 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
             slug = re.sub(r"[^a-z0-9]+", "-", task).strip("-")
             stem = "reward_curves" if len(tasks) == 1 else f"reward_curves_{slug}"
             of_task: dict[str, tuple] = {}
-            for (t, m, _n), mv in sorted(models.items()):  # ascending demo count: the last one kept is the largest
+            for (t, m, _n), mv in sorted(cached.items()):  # ascending demo count: the last one kept is the largest
                 if t == task:
                     of_task[m] = mv
             if of_task and offline_check:
                 first = next(iter(of_task.values()))[1]
                 vision = any("frames" in get_learner(m).consumes for m in of_task)
-                reward_curve_figure({m: mv[0] for m, mv in of_task.items()}, task, folder, stem=stem,
+                reward_curve_figure({m: load_model(mv[0]) for m, mv in of_task.items()}, task, folder, stem=stem,
                                     views=tuple(first["demos"]["views"]) if vision else (),
                                     image_size=first["demos"]["image_size"])
             elif not (folder / f"{stem}.png").exists():

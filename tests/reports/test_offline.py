@@ -59,6 +59,31 @@ def test_rows_survive_a_cleared_model_cache_and_are_not_measured_again(ran, tmp_
     assert _offline_lines(make_report(proto, "smoke", out, offline_check=False).read_text()) == rows
 
 
+def test_only_the_models_a_report_uses_are_loaded(ran, tmp_path, monkeypatch):
+    import reports.report as report
+
+    proto, out, folder = _copy(ran, tmp_path)
+    make_report(proto, "smoke", out)  # every row measured and stored
+    loaded = []
+
+    def counting(load):
+        def wrapped(path):
+            loaded.append(path.name)
+            return load(path)
+        return wrapped
+
+    monkeypatch.setattr(offline, "load_model", counting(offline.load_model))
+    monkeypatch.setattr(report, "load_model", counting(report.load_model))
+    make_report(proto, "smoke", out)
+    # Both rows are stored: only the reward fitted on the most demos is loaded, to draw its curves.
+    six = next(r["fit_key"] for r in json.loads((folder / offline.OFFLINE_FILE).read_text())["rows"]
+               if r["demos"] == 6)
+    assert loaded == [f"graphirl-{six}"]
+    loaded.clear()
+    make_report(proto, "smoke", out, offline_check=False)
+    assert loaded == []  # nothing measured, nothing drawn
+
+
 def test_a_row_is_measured_from_the_cache_when_missing_and_a_stale_row_is_dropped(ran, tmp_path):
     proto, out, folder = _copy(ran, tmp_path)
     make_report(proto, "smoke", out)
