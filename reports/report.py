@@ -121,6 +121,23 @@ def zero_action_markdown(results: list, order, metric: str, profile: str) -> lis
     return lines
 
 
+def compute_hours(results: list) -> tuple[float, float, int, int]:
+    """Core-hours of a protocol's results: ``(runs, fits, number of fits, fits that recorded no time)``.
+
+    A run's total includes its reward model's fit only when the run fitted the model itself; the runner fits
+    each model once, in a stage of its own, and the runs then load it. So the runs count without their model
+    time, and each fit (by fit key) counts once, from the ``fit_seconds`` its model recorded.
+    """
+    runs_s = sum(r.timings["total_s"] - r.timings.get("model_s", 0.0) for r in results)
+    fit_s: dict[str, float | None] = {}
+    for r in results:
+        rm = r.reward_model or {}
+        if "fit_key" in rm:
+            fit_s[rm["fit_key"]] = rm.get("fit_seconds")
+    timed = [v for v in fit_s.values() if v is not None]
+    return runs_s / 3600, sum(timed) / 3600, len(fit_s), len(fit_s) - len(timed)
+
+
 def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = True) -> Path:
     """Write ``report.md``, ``results.parquet`` and the figures into the protocol's results folder.
 
@@ -223,10 +240,13 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
     for method, g in timings.groupby("method"):
         lines.append(f"| {method} | {len(g)} | {g.total_s.median():.0f} | {g.rl_s.median():.0f} "
                      f"| {g.eval_s.median():.0f} | {g.env_steps_per_s.median():.0f} |")
-    core_h = timings.total_s.sum() / 3600
-    lines += ["", f"Compute: {core_h:.2f} core-hours for these {len(results)} runs (the sum of their times, reward "
-              f"fitting included), so about {core_h / 2:.1f} h on 2 cores at one run per core, or "
-              f"{core_h / 16:.2f} h on 16; runs reused from another protocol count the time they took there."]
+    runs_h, fits_h, n_fits, untimed = compute_hours(results)
+    core_h = runs_h + fits_h
+    lines += ["", f"Compute: {core_h:.2f} core-hours: {runs_h:.2f} for these {len(results)} runs (RL and evaluation) "
+              f"and {fits_h:.2f} for their {n_fits} reward fits (each counted once, from the time its model "
+              "recorded" + (f"; {untimed} fits recorded no time" if untimed else "") + "; rendering the demos is not "
+              f"counted), so about {core_h / 2:.1f} h on 2 cores at one job per core, or {core_h / 16:.2f} h on 16; "
+              "runs reused from another protocol count the time they took there."]
     lines += ["", "## Deviations from the paper's protocol", ""]
     lines += [f"- {d}" for d in proto.deviations]
     prof = proto.profile(profile)

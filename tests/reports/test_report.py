@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pandas as pd
+import pytest
 
 from protocols.protocol import load_protocol
 from protocols.runner import SerialExecutor, run_protocol
@@ -27,8 +28,12 @@ def test_report_of_a_toy_protocol(tmp_path):
     assert "| toy/reach:point:standard | env_reward >= graphirl |" in text
     assert "| toy/reach:point:standard | graphirl > xirl |" in text and "not measured" in text
     assert "Profile `smoke` scales budgets down: 2 seeds" in text
-    core_s = sum(json.loads(f.read_text())["timings"]["total_s"] for f in (path.parent / "runs").glob("*.json"))
-    assert f"Compute: {core_s / 3600:.2f} core-hours for these 4 runs" in text
+    records = [json.loads(f.read_text()) for f in (path.parent / "runs").glob("*.json")]
+    run_s = sum(r["timings"]["total_s"] - r["timings"]["model_s"] for r in records)
+    fits = {r["reward_model"]["fit_key"]: r["reward_model"]["fit_seconds"] for r in records}
+    assert len(fits) == 2 and fits[records[0]["reward_model"]["fit_key"]] >= 0  # env_reward's and graphirl's fit
+    assert (f"Compute: {(run_s + sum(fits.values())) / 3600:.2f} core-hours: {run_s / 3600:.2f} for these 4 runs "
+            f"(RL and evaluation) and {sum(fits.values()) / 3600:.2f} for their 2 reward fits") in text
     frame = pd.read_parquet(path.parent / "results.parquet")
     assert set(frame.reused_from) == {"toy"} and set(frame.method) == {"env_reward", "graphirl"}
     for name in ("success_vs_steps.png", "success_vs_steps.pdf"):
@@ -80,3 +85,20 @@ def test_a_report_over_two_tasks_checks_each_tasks_models_on_that_task(tmp_path)
             assert f"| {task} | graphirl | {n} | scripted |" in report
         assert f"![reward curves, {task}](reward_curves_{slug}.png)" in report
         assert (out / "toy-two" / "smoke" / f"reward_curves_{slug}.pdf").stat().st_size > 0
+
+
+def test_compute_hours_count_each_fit_once_and_not_inside_the_runs():
+    from types import SimpleNamespace as NS
+
+    from reports.report import compute_hours
+
+    def run(total, model, fit_key, fit_seconds=None):
+        rm = {"fit_key": fit_key} | ({"fit_seconds": fit_seconds} if fit_seconds is not None else {})
+        return NS(timings={"total_s": total, "model_s": model}, reward_model=rm)
+
+    results = [run(3600, 0.5, "a", 7200), run(3600, 0.5, "a", 7200),  # two seeds load the same staged fit
+               run(3600 + 1800, 1800, "b", 1800),  # a run that fitted its model itself: not counted twice
+               run(3600, 0.0, "c")]  # an old record without a fit time
+    runs_h, fits_h, n_fits, untimed = compute_hours(results)
+    assert runs_h == pytest.approx(4 - 1 / 3600)
+    assert fits_h == pytest.approx(2.5) and n_fits == 3 and untimed == 1
