@@ -216,7 +216,7 @@ def _read_rl(r: _Reader, base: RLConfig | None = None) -> RLConfig:
     kw: dict[str, Any] = {}
     for f in fields(RLConfig):
         default = getattr(base, f.name) if base else (... if f.default is f.default_factory else f.default)  # type: ignore[comparison-overlap]
-        kind = {"int": int, "float": float, "tuple[int, ...]": list}[str(f.type)]
+        kind = {"int": int, "float": float, "bool": bool, "tuple[int, ...]": list}[str(f.type)]
         value = r.get(f.name, kind, default, positive=kind in (int, float) and f.name != "eval_seed_offset")
         kw[f.name] = tuple(value) if isinstance(value, list) else value
     r.done()

@@ -183,7 +183,9 @@ def train_sac(make_env: Callable[[], Any], model: RewardModel, rl: RLConfig, see
     agent = SAC("MlpPolicy", env, learning_rate=rl.learning_rate, buffer_size=min(rl.buffer_size, rl.total_steps),
                 learning_starts=rl.learning_starts, batch_size=rl.batch_size, tau=rl.tau, gamma=rl.gamma,
                 train_freq=rl.train_freq, gradient_steps=rl.gradient_steps,
-                policy_kwargs={"net_arch": list(rl.net_arch)}, seed=seed, device="cpu", verbose=0)
+                policy_kwargs={"net_arch": list(rl.net_arch),
+                               "optimizer_kwargs": {"fused": True} if rl.adam_fused else {}},
+                seed=seed, device="cpu", verbose=0)
     eval_time = [0.0]
 
     def eval_fn() -> dict[str, float]:

@@ -28,6 +28,7 @@ from typing import Any
 
 from protocols.protocol import Protocol
 from protocols.spec import DemoSelection, RunResult, RunSpec, versions
+from protocols.speed import reference_speed
 from tasks.errors import ConfigError, IrlbenchError
 
 # --- the three stages, each a plain function a worker can run ----------------------------------
@@ -78,6 +79,7 @@ def fit_reward(spec: RunSpec, cache: Path):
         demo_key = demos.key
     fit_s = time.perf_counter() - t0
     model.meta["fit_seconds"] = fit_s
+    model.meta["fit_speed_ref"] = reference_speed()
     tmp = folder.with_name(f"{folder.name}.tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     model.save(tmp)
@@ -98,6 +100,7 @@ def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | No
     from protocols.rl import train_sac
     from tasks import get_task
 
+    speed = reference_speed()  # before the clock starts: not part of the run's time
     t0 = time.perf_counter()
     torch.manual_seed(spec.seed)
     model = fit_reward(spec, cache)
@@ -113,7 +116,7 @@ def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | No
         return task.make_env(tspec, frame_views=views, image_size=size)
 
     curve, timings = train_sac(make_env, model, spec.rl, spec.seed, on_eval)
-    timings.update({"model_s": t_fit, "total_s": time.perf_counter() - t0})
+    timings.update({"model_s": t_fit, "total_s": time.perf_counter() - t0, "speed_ref": speed})
     return RunResult(run_id=spec.run_id, spec=spec.to_json(), curve=curve, timings=timings, versions=versions(),
                      reward_model={"method": spec.method, "fit_key": spec.fit_key,
                                    **{k: v for k, v in model.meta.items() if isinstance(v, str | int | float | bool)}})

@@ -57,6 +57,15 @@ class RLConfig:
     net_arch: tuple[int, ...] = (256, 256)
     eval_seed_offset: int = 42
     """Evaluation env seed = run seed + this (the reference's convention)."""
+    adam_fused: bool = False
+    """Adam's fused CPU kernel for SAC's actor and critic: the same update rule in one kernel per step,
+    about 20% faster on a 256x256 MLP and 30% on 128x128; rounding differs, so a run differs from an
+    unfused one."""
+
+
+RL_FIELDS_ADDED = {"adam_fused": False}
+"""RLConfig fields added after runs were first stored, with the value runs had before them: left out of
+a run's hash at that value, so stored runs keep their ids."""
 
 
 @dataclass(frozen=True)
@@ -80,6 +89,9 @@ class RunSpec:
     def content(self) -> dict:
         d = asdict(self)
         d.pop("profile")
+        for key, before in RL_FIELDS_ADDED.items():
+            if d["rl"][key] == before:
+                del d["rl"][key]
         d["code"] = RUN_CODE_VERSION
         return d
 

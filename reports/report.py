@@ -12,12 +12,14 @@ from collections import Counter
 from datetime import UTC, datetime
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from methods.registry import get_learner, load_model
 from protocols.protocol import Protocol
 from protocols.rl import SECONDARY
 from protocols.runner import iter_results, results_folder
+from protocols.speed import REFERENCE_WORK
 from reports import offline
 from reports.figures import (
     COLORS,
@@ -138,6 +140,22 @@ def compute_hours(results: list) -> tuple[float, float, int, int]:
     return runs_s / 3600, sum(timed) / 3600, len(fit_s), len(fit_s) - len(timed)
 
 
+def speed_summary(results: list) -> str:
+    """The machine speed its runs and fits recorded (``protocols.speed``), as a sentence for the report."""
+    speeds = [r.timings["speed_ref"] for r in results if "speed_ref" in r.timings]
+    fit_speeds = {(r.reward_model or {}).get("fit_key"): r.reward_model["fit_speed_ref"]
+                  for r in results if "fit_speed_ref" in (r.reward_model or {})}
+    if not speeds and not fit_speeds:
+        return ("Machine speed: not recorded (these runs predate `protocols.speed`), so these hours cannot be "
+                "scaled to another machine or day.")
+    both = speeds + list(fit_speeds.values())
+    q = np.percentile(both, [0, 50, 100])
+    missing = len(results) - len(speeds)
+    return (f"Machine speed while they ran: median {q[1]:.0f} reference updates/s (range {q[0]:.0f}–{q[2]:.0f}; "
+            f"{REFERENCE_WORK}; {len(speeds)} runs and {len(fit_speeds)} fits recorded it"
+            + (f", {missing} runs did not" if missing else "") + "). Hours scale about inversely with it.")
+
+
 def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = True) -> Path:
     """Write ``report.md``, ``results.parquet`` and the figures into the protocol's results folder.
 
@@ -246,7 +264,7 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
               f"and {fits_h:.2f} for their {n_fits} reward fits (each counted once, from the time its model "
               "recorded" + (f"; {untimed} fits recorded no time" if untimed else "") + "; rendering the demos is not "
               f"counted), so about {core_h / 2:.1f} h on 2 cores at one job per core, or {core_h / 16:.2f} h on 16; "
-              "runs reused from another protocol count the time they took there."]
+              "runs reused from another protocol count the time they took there.", "", speed_summary(results)]
     lines += ["", "## Deviations from the paper's protocol", ""]
     lines += [f"- {d}" for d in proto.deviations]
     prof = proto.profile(profile)

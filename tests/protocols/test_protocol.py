@@ -178,3 +178,18 @@ def test_builtin_protocol_smoke_demos_pass_every_methods_demo_checks(name, tmp_p
         demos = prepare_demos(r.demos, tmp_path / "cache")
         learner.check_demos(demos, learner.make_config(dict(r.method_config)))
     assert checked or name.startswith("env-reward")
+
+
+def test_rl_fields_added_later_keep_stored_run_ids(tmp_path):
+    runs = load_protocol(write(tmp_path, TOY)).expand("smoke")
+    old = runs[0].to_json()
+    old["rl"].pop("adam_fused")  # a run stored before the field existed
+    assert RunSpec.from_json(old).run_id == runs[0].run_id
+    fused = load_protocol(write(tmp_path, TOY.replace("batch_size = 32", "batch_size = 32\nadam_fused = true")))
+    run = fused.expand("smoke")[0]
+    assert run.rl.adam_fused is True and run.run_id != runs[0].run_id
+
+
+def test_rl_flag_must_be_a_boolean(tmp_path):
+    with pytest.raises(ConfigError, match=re.escape("adam_fused' must be bool, got 1")):
+        load_protocol(write(tmp_path, TOY.replace("batch_size = 32", "batch_size = 32\nadam_fused = 1")))

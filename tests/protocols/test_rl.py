@@ -96,3 +96,20 @@ def test_zero_action_reference_never_moves_and_uses_the_runs_evaluation_episodes
     first = evaluate(ZeroActionPolicy(env.action_space), make_env, None, 1, seed=rl.eval_seed_offset)
     assert abs(first["final_distance"] - start) < 1e-6  # it never moved
     assert zero_action_evaluation(make_env, rl, seed=1) != ref  # another seed: other episodes
+
+
+def test_adam_fused_reaches_sacs_actor_and_critic_optimizers():
+    from protocols.rl import train_sac
+    from protocols.spec import RLConfig
+
+    seen = {}
+    for fused in (False, True):
+        rl = RLConfig(total_steps=120, eval_every=120, eval_episodes=1, learning_starts=60, batch_size=16,
+                      net_arch=(8, 8), adam_fused=fused)
+
+        def keep(agent, fused=fused):
+            seen[fused] = [bool(opt.defaults.get("fused")) for opt in
+                           (agent.policy.actor.optimizer, agent.policy.critic.optimizer)]
+
+        train_sac(make_env, CountingModel(), rl, seed=0, on_trained=keep)
+    assert seen == {False: [False, False], True: [True, True]}

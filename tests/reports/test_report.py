@@ -102,3 +102,30 @@ def test_compute_hours_count_each_fit_once_and_not_inside_the_runs():
     runs_h, fits_h, n_fits, untimed = compute_hours(results)
     assert runs_h == pytest.approx(4 - 1 / 3600)
     assert fits_h == pytest.approx(2.5) and n_fits == 3 and untimed == 1
+
+
+def test_speed_summary_quotes_the_recorded_speeds_and_says_when_there_are_none():
+    from types import SimpleNamespace as NS
+
+    from reports.report import speed_summary
+
+    old = [NS(timings={"total_s": 1.0}, reward_model={"fit_key": "a"})]
+    assert "not recorded" in speed_summary(old)
+    new = [NS(timings={"total_s": 1.0, "speed_ref": s}, reward_model={"fit_key": k, "fit_speed_ref": 300.0})
+           for s, k in ((100.0, "a"), (200.0, "a"), (250.0, "b"))]
+    line = speed_summary(new + old)
+    assert "median 250 reference updates/s (range 100–300" in line  # runs 100, 200, 250 and two fits at 300
+    assert "3 runs and 2 fits recorded it, 1 runs did not" in line
+
+
+def test_reference_speed_leaves_the_callers_random_stream_and_threads_alone():
+    import torch
+
+    from protocols.speed import reference_speed
+
+    threads = torch.get_num_threads()
+    torch.manual_seed(3)
+    expected = torch.rand(3)
+    torch.manual_seed(3)
+    assert reference_speed(seconds=0.03) > 0
+    assert torch.equal(torch.rand(3), expected) and torch.get_num_threads() == threads
