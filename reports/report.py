@@ -261,7 +261,8 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
     runs_h, fits_h, n_fits, untimed = compute_hours(results)
     core_h = runs_h + fits_h
     lines += ["", f"Compute: {core_h:.2f} core-hours: {runs_h:.2f} for these {len(results)} runs (RL and evaluation) "
-              f"and {fits_h:.2f} for their {n_fits} reward fits (each counted once, from the time its model "
+              f"and {fits_h:.2f} for their {n_fits} reward fit{'' if n_fits == 1 else 's'} (each counted once, from "
+              "the time its model "
               "recorded" + (f"; {untimed} fits recorded no time" if untimed else "") + "; rendering the demos is not "
               f"counted), so about {core_h / 2:.1f} h on 2 cores at one job per core, or {core_h / 16:.2f} h on 16; "
               "runs reused from another protocol count the time they took there.", "", speed_summary(results)]
