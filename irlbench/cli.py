@@ -194,6 +194,20 @@ def cmd_regress(args) -> int:
     return 0 if result.passed and not summary.failures else 1
 
 
+def cmd_speed(args) -> int:
+    from protocols.speed import CALIBRATION_PATH, calibrate
+
+    cal = calibrate(rounds=args.rounds, progress=lambda line: print(line, file=sys.stderr))
+    print(f"this machine: {cal['reference_speed']:.0f} reference updates/s, {cal['ratio']:.2f} per SB3 SAC env "
+          f"step/s; so the environment notes' machine ({cal['notes_sac_steps_per_s']:.0f} SAC steps/s) measures "
+          f"about {cal['notes_reference_speed']:.0f}")
+    if args.write:
+        path = args.path or CALIBRATION_PATH
+        path.write_text(json.dumps(cal, indent=1) + "\n")
+        print(f"written to {path}")
+    return 0
+
+
 def cmd_train_experts(args) -> int:
     from protocols.experts import train_sac_expert
     from protocols.spec import RLConfig
@@ -264,6 +278,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--eval-episodes", type=int, default=20)
     sp.add_argument("--root", type=Path, default=Path("experts"), help="where to write them")
     sp.set_defaults(fn=cmd_train_experts)
+
+    sp = sub.add_parser("speed", help="measure this machine's speed and its ratio to the environment notes' "
+                                      "machine (reports scale hours by it)")
+    sp.add_argument("--rounds", type=int, default=5, help="interleaved measurements; the median ratio is kept")
+    sp.add_argument("--write", action="store_true", help="store it as the calibration reports use")
+    sp.add_argument("--path", type=Path, help="where to write (default: reports/baselines/speed_calibration.json)")
+    sp.set_defaults(fn=cmd_speed)
 
     sp = sub.add_parser("regress", help="run the regression protocol and compare with the committed baseline")
     sp.add_argument("--protocol", default="regression")

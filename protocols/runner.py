@@ -79,7 +79,8 @@ def fit_reward(spec: RunSpec, cache: Path):
         demo_key = demos.key
     fit_s = time.perf_counter() - t0
     model.meta["fit_seconds"] = fit_s
-    model.meta["fit_speed_ref"] = reference_speed()
+    if spec.demos is not None:  # an empty "fit" has no time to scale
+        model.meta["fit_speed_ref"] = reference_speed()
     tmp = folder.with_name(f"{folder.name}.tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     model.save(tmp)

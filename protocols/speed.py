@@ -6,11 +6,21 @@ that dominates a run on a CPU — a SAC-sized update: a 256x256 MLP on a batch o
 an Adam step — on one thread for a fraction of a second, and returns updates per second. Runs
 (``timings['speed_ref']``) and fits (``fit_speed_ref`` in the model's meta) record it; reports quote the
 median beside their hours.
+
+``calibrate`` ties the reference to the one speed the environment notes measured (SB3 SAC, 90 env steps/s on
+one thread): ``irlbench speed --write`` stores it in ``reports/baselines/speed_calibration.json``, and reports
+scale each run's and fit's hours to that machine by the speed it recorded.
 """
 
 from __future__ import annotations
 
+import json
+import platform
 import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
 
 REFERENCE_WORK = "a 26-256-256-1 MLP, batch 256: forward, backward, Adam step, on 1 thread"
 
@@ -49,3 +59,72 @@ def reference_speed(seconds: float = 0.3, min_steps: int = 5) -> float:
         return sorted(rates)[1]
     finally:
         torch.set_num_threads(threads)
+
+
+# The environment notes' one speed measured the same way we can measure it here: stable-baselines3 SAC with its
+# default MLP, on one torch thread, is update-bound at about 90 env steps/s on the machine the notes describe.
+NOTES_SAC_STEPS_PER_S = 90.0
+CALIBRATION_PATH = Path(__file__).resolve().parents[1] / "reports" / "baselines" / "speed_calibration.json"
+
+
+def sac_speed(steps: int = 300, warmup: int = 150) -> float:
+    """Env steps per second of SB3 SAC (default MLP, one gradient step per env step) on Pendulum-v1, 1 thread.
+
+    Timed after ``warmup`` steps (learning starts at 100), so every timed step includes an update. Leaves the
+    caller's torch random state and thread count as they were.
+    """
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with torch.random.fork_rng(devices=[]):
+            model = SAC("MlpPolicy", gym.make("Pendulum-v1"), learning_starts=100, seed=0, device="cpu")
+            model.learn(warmup)
+            t0 = time.perf_counter()
+            model.learn(steps, reset_num_timesteps=False)
+            return steps / (time.perf_counter() - t0)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def calibrate(rounds: int = 5, sac_steps: int = 300, progress=None) -> dict:
+    """How many reference updates/s the environment notes' machine would measure.
+
+    Each round times ``reference_speed`` before and after a ``sac_speed`` measurement; the ratio of the two
+    is about the same on any CPU (both are small-MLP SAC work on one thread), so the notes' 90 SAC steps/s
+    times the median ratio is the notes' machine in reference updates per second.
+    """
+    rows = []
+    for i in range(rounds):
+        before = reference_speed()
+        sac = sac_speed(sac_steps)
+        after = reference_speed()
+        rows.append({"reference_speed": (before + after) / 2, "sac_steps_per_s": sac,
+                     "ratio": (before + after) / 2 / sac})
+        if progress:
+            progress(f"[round {i + 1}/{rounds}] reference {rows[-1]['reference_speed']:.0f} updates/s, "
+                     f"SAC {sac:.1f} env steps/s, ratio {rows[-1]['ratio']:.2f}")
+    ratio = float(np.median([r["ratio"] for r in rows]))
+    return {"ratio": ratio, "reference_speed": float(np.median([r["reference_speed"] for r in rows])),
+            "notes_sac_steps_per_s": NOTES_SAC_STEPS_PER_S,
+            "notes_reference_speed": NOTES_SAC_STEPS_PER_S * ratio, "rounds": rows,
+            "reference_work": REFERENCE_WORK, "host": platform.node(),
+            "date": datetime.now(UTC).isoformat(timespec="seconds")}
+
+
+def read_calibration(path: Path = CALIBRATION_PATH) -> dict | None:
+    """The committed calibration (``irlbench speed --write``), or None when there is none."""
+    if not path.exists():
+        return None
+    try:
+        cal = json.loads(path.read_text())
+        speed = float(cal["notes_reference_speed"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{path}: not a speed calibration ({e}); rewrite it with `irlbench speed --write`") from e
+    if not speed > 0:
+        raise ValueError(f"{path}: notes_reference_speed must be positive, got {speed}; rewrite it with "
+                         "`irlbench speed --write`")
+    return cal

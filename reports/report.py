@@ -19,7 +19,7 @@ from methods.registry import get_learner, load_model
 from protocols.protocol import Protocol
 from protocols.rl import SECONDARY
 from protocols.runner import iter_results, results_folder
-from protocols.speed import REFERENCE_WORK
+from protocols.speed import REFERENCE_WORK, read_calibration
 from reports import offline
 from reports.figures import (
     COLORS,
@@ -140,8 +140,36 @@ def compute_hours(results: list) -> tuple[float, float, int, int]:
     return runs_s / 3600, sum(timed) / 3600, len(fit_s), len(fit_s) - len(timed)
 
 
-def speed_summary(results: list) -> str:
-    """The machine speed its runs and fits recorded (``protocols.speed``), as a sentence for the report."""
+def notes_hours(results: list, notes_speed: float) -> tuple[float, int]:
+    """Core-hours of the runs and fits that recorded their machine speed, scaled to ``notes_speed``.
+
+    A job's seconds times the speed it recorded over ``notes_speed``: what it would have taken on the
+    machine the environment notes describe. Returns the hours and how many runs or fits recorded no speed
+    (left out).
+    """
+    scaled, missing, fits = 0.0, 0, {}
+    for r in results:
+        if "speed_ref" in r.timings:
+            scaled += (r.timings["total_s"] - r.timings.get("model_s", 0.0)) * r.timings["speed_ref"] / notes_speed
+        else:
+            missing += 1
+        rm = r.reward_model or {}
+        if "fit_key" in rm and rm.get("fit_seconds") is not None:
+            fits[rm["fit_key"]] = (rm["fit_seconds"], rm.get("fit_speed_ref"))
+    for seconds, speed in fits.values():
+        if speed is None:
+            missing += 1
+        else:
+            scaled += seconds * speed / notes_speed
+    return scaled / 3600, missing
+
+
+def speed_summary(results: list, calibration: dict | None = None) -> str:
+    """The machine speed its runs and fits recorded (``protocols.speed``), as a sentence for the report.
+
+    With a ``calibration`` (``protocols.speed.read_calibration``), also the hours scaled to the environment
+    notes' machine.
+    """
     speeds = [r.timings["speed_ref"] for r in results if "speed_ref" in r.timings]
     fit_speeds = {(r.reward_model or {}).get("fit_key"): r.reward_model["fit_speed_ref"]
                   for r in results if "fit_speed_ref" in (r.reward_model or {})}
@@ -153,7 +181,17 @@ def speed_summary(results: list) -> str:
     missing = len(results) - len(speeds)
     return (f"Machine speed while they ran: median {q[1]:.0f} reference updates/s (range {q[0]:.0f}–{q[2]:.0f}; "
             f"{REFERENCE_WORK}; {len(speeds)} runs and {len(fit_speeds)} fits recorded it"
-            + (f", {missing} runs did not" if missing else "") + "). Hours scale about inversely with it.")
+            + (f", {missing} runs did not" if missing else "") + "). Hours scale about inversely with it."
+            + ("" if calibration is None else _notes_line(results, calibration)))
+
+
+def _notes_line(results: list, calibration: dict) -> str:
+    speed = calibration["notes_reference_speed"]
+    hours, missing = notes_hours(results, speed)
+    return (f" At the environment notes' speed ({speed:.0f} reference updates/s: SB3 SAC at "
+            f"{calibration['notes_sac_steps_per_s']:.0f} env steps/s on 1 thread, calibrated by `irlbench speed`) "
+            f"the same work is about {hours:.2f} core-hours, {hours / 2:.1f} h on 2 cores"
+            + (f" ({missing} runs or fits without a recorded speed left out)" if missing else "") + ".")
 
 
 def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = True) -> Path:
@@ -265,7 +303,8 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
               "the time its model "
               "recorded" + (f"; {untimed} fits recorded no time" if untimed else "") + "; rendering the demos is not "
               f"counted), so about {core_h / 2:.1f} h on 2 cores at one job per core, or {core_h / 16:.2f} h on 16; "
-              "runs reused from another protocol count the time they took there.", "", speed_summary(results)]
+              "runs reused from another protocol count the time they took there.", "",
+              speed_summary(results, read_calibration())]
     lines += ["", "## Deviations from the paper's protocol", ""]
     lines += [f"- {d}" for d in proto.deviations]
     prof = proto.profile(profile)

@@ -118,6 +118,61 @@ def test_speed_summary_quotes_the_recorded_speeds_and_says_when_there_are_none()
     assert "3 runs and 2 fits recorded it, 1 runs did not" in line
 
 
+def test_notes_hours_scales_each_job_by_the_speed_it_recorded_and_counts_a_fit_once():
+    from types import SimpleNamespace as NS
+
+    from reports.report import notes_hours, speed_summary
+
+    results = [NS(timings={"total_s": 3600.0 + 600, "model_s": 600.0, "speed_ref": 100.0},  # fitted its own model
+                  reward_model={"fit_key": "a", "fit_seconds": 1800.0, "fit_speed_ref": 200.0}),
+               NS(timings={"total_s": 3600.0, "speed_ref": 300.0},
+                  reward_model={"fit_key": "a", "fit_seconds": 1800.0, "fit_speed_ref": 200.0}),
+               NS(timings={"total_s": 3600.0}, reward_model={"fit_key": "b", "fit_seconds": 900.0})]  # no speeds
+    hours, missing = notes_hours(results, notes_speed=400.0)
+    assert hours == pytest.approx(100 / 400 + 300 / 400 + 0.5 * 200 / 400)
+    assert missing == 2  # the third run and its fit
+    line = speed_summary(results, {"notes_reference_speed": 400.0, "notes_sac_steps_per_s": 90.0})
+    assert "environment notes' speed (400 reference updates/s" in line and "about 1.25 core-hours, 0.6 h" in line
+    assert "2 runs or fits without a recorded speed left out" in line
+    assert "notes' speed" not in speed_summary(results)
+
+
+def test_read_calibration_none_when_absent_and_a_clear_error_when_malformed(tmp_path):
+    from protocols.speed import read_calibration
+
+    path = tmp_path / "speed.json"
+    assert read_calibration(path) is None
+    for bad in ("{not json", '{"ratio": 5}', '{"notes_reference_speed": -3}'):
+        path.write_text(bad)
+        with pytest.raises(ValueError, match="irlbench speed --write"):
+            read_calibration(path)
+    path.write_text('{"notes_reference_speed": 540.0}')
+    assert read_calibration(path)["notes_reference_speed"] == 540.0
+
+
+def test_the_committed_calibration_is_readable():
+    from protocols.speed import CALIBRATION_PATH, read_calibration
+
+    cal = read_calibration(CALIBRATION_PATH)
+    assert cal is not None and cal["notes_reference_speed"] > 0 and len(cal["rounds"]) >= 3
+
+
+def test_sac_speed_and_calibrate_measure_positive_rates_and_leave_the_caller_alone():
+    import torch
+
+    from protocols.speed import calibrate
+
+    threads = torch.get_num_threads()
+    torch.manual_seed(3)
+    expected = torch.rand(3)
+    torch.manual_seed(3)
+    lines = []
+    cal = calibrate(rounds=1, sac_steps=5, progress=lines.append)
+    assert cal["ratio"] > 0 and cal["notes_reference_speed"] == pytest.approx(90.0 * cal["ratio"])
+    assert len(lines) == 1 and "[round 1/1]" in lines[0]
+    assert torch.equal(torch.rand(3), expected) and torch.get_num_threads() == threads
+
+
 def test_reference_speed_leaves_the_callers_random_stream_and_threads_alone():
     import torch
 
