@@ -197,7 +197,7 @@ def cmd_regress(args) -> int:
 def cmd_speed(args) -> int:
     from protocols.speed import CALIBRATION_PATH, calibrate
 
-    cal = calibrate(rounds=args.rounds, progress=lambda line: print(line, file=sys.stderr))
+    cal = calibrate(rounds=args.rounds, sac_steps=args.sac_steps, progress=lambda line: print(line, file=sys.stderr))
     print(f"this machine: {cal['reference_speed']:.0f} reference updates/s, {cal['ratio']:.2f} per SB3 SAC env "
           f"step/s; so the environment notes' machine ({cal['notes_sac_steps_per_s']:.0f} SAC steps/s) measures "
           f"about {cal['notes_reference_speed']:.0f}")
@@ -282,6 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("speed", help="measure this machine's speed and its ratio to the environment notes' "
                                       "machine (reports scale hours by it)")
     sp.add_argument("--rounds", type=int, default=5, help="interleaved measurements; the median ratio is kept")
+    sp.add_argument("--sac-steps", type=int, default=300, help="SAC env steps timed per round")
     sp.add_argument("--write", action="store_true", help="store it as the calibration reports use")
     sp.add_argument("--path", type=Path, help="where to write (default: reports/baselines/speed_calibration.json)")
     sp.set_defaults(fn=cmd_speed)

@@ -26,6 +26,17 @@ def test_demos_prints_key_and_success_rate(tmp_path, capsys):
     assert capsys.readouterr().out.split()[1] == key
 
 
+def test_speed_prints_the_ratio_and_writes_a_calibration_reports_can_read(tmp_path, capsys):
+    from protocols.speed import read_calibration
+
+    path = tmp_path / "speed.json"
+    assert main(["speed", "--rounds", "1", "--sac-steps", "5", "--write", "--path", str(path)]) == 0
+    captured = capsys.readouterr()
+    assert "[round 1/1]" in captured.err and "environment notes' machine" in captured.out
+    cal = read_calibration(path)
+    assert cal["notes_reference_speed"] == pytest.approx(90.0 * cal["ratio"]) and len(cal["rounds"]) == 1
+
+
 def test_demo_progress_writes_a_few_lines_to_a_log_and_one_line_to_a_terminal():
     import io
 
