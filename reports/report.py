@@ -145,7 +145,8 @@ def notes_hours(results: list, notes_speed: float) -> tuple[float, int]:
 
     A job's seconds times the speed it recorded over ``notes_speed``: what it would have taken on the
     machine the environment notes describe. Returns the hours and how many runs or fits recorded no speed
-    (left out).
+    (left out); a fit of under a second (env_reward's, which learns nothing) has nothing to scale and is
+    not counted as left out.
     """
     scaled, missing, fits = 0.0, 0, {}
     for r in results:
@@ -158,7 +159,7 @@ def notes_hours(results: list, notes_speed: float) -> tuple[float, int]:
             fits[rm["fit_key"]] = (rm["fit_seconds"], rm.get("fit_speed_ref"))
     for seconds, speed in fits.values():
         if speed is None:
-            missing += 1
+            missing += seconds >= 1.0
         else:
             scaled += seconds * speed / notes_speed
     return scaled / 3600, missing

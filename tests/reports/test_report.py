@@ -127,7 +127,9 @@ def test_notes_hours_scales_each_job_by_the_speed_it_recorded_and_counts_a_fit_o
                   reward_model={"fit_key": "a", "fit_seconds": 1800.0, "fit_speed_ref": 200.0}),
                NS(timings={"total_s": 3600.0, "speed_ref": 300.0},
                   reward_model={"fit_key": "a", "fit_seconds": 1800.0, "fit_speed_ref": 200.0}),
-               NS(timings={"total_s": 3600.0}, reward_model={"fit_key": "b", "fit_seconds": 900.0})]  # no speeds
+               NS(timings={"total_s": 3600.0}, reward_model={"fit_key": "b", "fit_seconds": 900.0}),  # no speeds
+               NS(timings={"total_s": 0.0, "speed_ref": 100.0},  # env_reward: an empty fit records no speed
+                  reward_model={"fit_key": "c", "fit_seconds": 4e-6})]
     hours, missing = notes_hours(results, notes_speed=400.0)
     assert hours == pytest.approx(100 / 400 + 300 / 400 + 0.5 * 200 / 400)
     assert missing == 2  # the third run and its fit
