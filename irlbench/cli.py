@@ -26,20 +26,20 @@ def _overrides(pairs: list[str]) -> dict:
 
 def cmd_list(args) -> int:
     if args.what == "tasks":
-        from tasks import get_task, registry
+        from irlbench.tasks import get_task, registry
 
         for name in registry.names():
             t = get_task(name)
             print(f"{name:28s} embodiments={','.join(t.embodiments)} variants={','.join(t.variants)} "
                   f"demonstrators={','.join(t.demonstrators)} demos={t.full_demo_count}")
     elif args.what == "methods":
-        from methods.registry import get_learner, names
+        from irlbench.methods.registry import get_learner, names
 
         for name in names():
             learner = get_learner(name)
             print(f"{name:12s} consumes={','.join(sorted(learner.consumes)) or '-'}")
     else:
-        from protocols.protocol import available, load_protocol
+        from irlbench.protocols.protocol import available, load_protocol
 
         for name in available():
             p = load_protocol(name)
@@ -54,7 +54,7 @@ def demo_progress(stream, lines: int = 10):
     """
     import time
 
-    from protocols.runner import format_duration
+    from irlbench.protocols.runner import format_duration
 
     t0 = time.perf_counter()
     tty = stream.isatty()
@@ -70,7 +70,7 @@ def demo_progress(stream, lines: int = 10):
 
 
 def cmd_demos(args) -> int:
-    from tasks.demos import DemoRequest, load_or_collect
+    from irlbench.tasks.demos import DemoRequest, load_or_collect
 
     req = DemoRequest(spec=args.task, n=args.n, seed=args.seed, demonstrator=args.demonstrator or "",
                       views=tuple(args.views or ()), image_size=args.image_size)
@@ -84,9 +84,9 @@ def cmd_demos(args) -> int:
 
 
 def cmd_fit(args) -> int:
-    from methods.registry import get_learner
-    from reports.reward_curves import kendall_tau_on_demos
-    from tasks.demos import DemoRequest, load_or_collect
+    from irlbench.methods.registry import get_learner
+    from irlbench.reports.reward_curves import kendall_tau_on_demos
+    from irlbench.tasks.demos import DemoRequest, load_or_collect
 
     learner = get_learner(args.method)
     config = learner.make_config(_overrides(args.set or []))
@@ -105,8 +105,8 @@ def cmd_fit(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from protocols.protocol import load_protocol
-    from protocols.runner import RayExecutor, SerialExecutor, run_protocol, select_runs
+    from irlbench.protocols.protocol import load_protocol
+    from irlbench.protocols.runner import RayExecutor, SerialExecutor, run_protocol, select_runs
 
     proto = load_protocol(args.protocol)
     runs = select_runs(proto.expand(args.profile), args.task or (), args.method or ())
@@ -126,8 +126,8 @@ def cmd_run(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from protocols.protocol import load_protocol
-    from reports.report import make_report
+    from irlbench.protocols.protocol import load_protocol
+    from irlbench.reports.report import make_report
 
     path = make_report(load_protocol(args.protocol), args.profile, args.out, offline_check=not args.no_offline_check)
     print(f"report written to {path}")
@@ -135,7 +135,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_reward_check(args) -> int:
-    from reports.reward_check import parse_overrides, reward_check
+    from irlbench.reports.reward_check import parse_overrides, reward_check
 
     methods = [m for item in args.methods for m in item.split(",") if m]
     models = {}
@@ -164,10 +164,10 @@ def cmd_reproduce(args) -> int:
 def cmd_regress(args) -> int:
     import tempfile
 
-    from protocols.protocol import load_protocol
-    from protocols.runner import RayExecutor, SerialExecutor, iter_results, run_protocol
-    from reports.regression import baseline_path, compare, read_baseline, write_baseline
-    from reports.results import curves_frame, finals_frame
+    from irlbench.protocols.protocol import load_protocol
+    from irlbench.protocols.runner import RayExecutor, SerialExecutor, iter_results, run_protocol
+    from irlbench.reports.regression import baseline_path, compare, read_baseline, write_baseline
+    from irlbench.reports.results import curves_frame, finals_frame
 
     proto = load_protocol(args.protocol)
     # Always a fresh folder: cached demos, models or results would hide the change under test.
@@ -195,7 +195,7 @@ def cmd_regress(args) -> int:
 
 
 def cmd_speed(args) -> int:
-    from protocols.speed import CALIBRATION_PATH, calibrate
+    from irlbench.protocols.speed import CALIBRATION_PATH, calibrate
 
     cal = calibrate(rounds=args.rounds, sac_steps=args.sac_steps, progress=lambda line: print(line, file=sys.stderr))
     print(f"this machine: {cal['reference_speed']:.0f} reference updates/s, {cal['ratio']:.2f} per SB3 SAC env "
@@ -209,8 +209,8 @@ def cmd_speed(args) -> int:
 
 
 def cmd_train_experts(args) -> int:
-    from protocols.experts import train_sac_expert
-    from protocols.spec import RLConfig
+    from irlbench.protocols.experts import train_sac_expert
+    from irlbench.protocols.spec import RLConfig
 
     rl = RLConfig(total_steps=args.steps, eval_every=max(args.steps // 10, 1), eval_episodes=args.eval_episodes,
                   learning_starts=min(5000, args.steps // 2))
@@ -321,7 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from tasks.errors import IrlbenchError
+    from irlbench.tasks.errors import IrlbenchError
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     args = build_parser().parse_args(argv)

@@ -18,9 +18,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 import torch
-
-from tasks.demos import DemoSet, Trajectory
-from tasks.errors import ConfigError, CorruptFileError, ShapeError
+from irlbench.tasks.demos import DemoSet, Trajectory
+from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError
 
 INPUTS = ("frames", "boxes", "state")
 MODEL_FORMAT = 1
@@ -103,30 +102,22 @@ class RewardModel(ABC):
         os.replace(folder / "model.json.tmp", folder / "model.json")
         return folder
 
-    @classmethod
-    def load(cls, folder: Path) -> RewardModel:
-        """Load a saved model. On a subclass, refuses a checkpoint of another method."""
-        from methods.registry import get_learner
+    def load_tensors_from(self, folder: Path) -> RewardModel:
+        """Read ``folder/weights.pt`` (``weights_only``: no pickle) into this model; returns it.
 
+        Loading a saved model by folder is ``irlbench.methods.registry.load_model``, which finds the method.
+        """
         folder = Path(folder)
-        doc = read_model_json(folder)
-        if cls is not RewardModel and doc["method"] != cls.method:
-            raise CorruptFileError(
-                f"checkpoint {folder} holds a {doc['method']!r} model, not {cls.method!r}; "
-                f"load it with methods.load_model() or fit {cls.method!r} again")
-        learner = get_learner(doc["method"])
-        config = learner.make_config(doc.get("config", {}))
-        model = learner.model_cls(config, doc.get("meta", {}))
         try:
             tensors = torch.load(folder / "weights.pt", map_location="cpu", weights_only=True)
-            model.load_tensors(tensors)
+            self.load_tensors(tensors)
         except FileNotFoundError as e:
             raise CorruptFileError(f"checkpoint {folder} has no weights.pt; fit the model again") from e
         except Exception as e:  # truncated zip, unpickling refused, missing/mis-shaped keys
             raise CorruptFileError(
                 f"checkpoint {folder / 'weights.pt'} cannot be loaded ({type(e).__name__}: {e}); "
                 "delete the folder and fit again") from e
-        return model
+        return self
 
 
 def read_model_json(folder: Path) -> dict:
@@ -159,6 +150,9 @@ class RewardLearner(ABC):
     """Which demo inputs the method reads: a subset of ``frames``, ``boxes``, ``state``."""
     config_cls: ClassVar[type]
     """A dataclass whose defaults are the paper's values."""
+    code_version: ClassVar[int] = 1
+    """Bump when a change to the method changes the model a fit makes: its fits and runs get new keys, so no
+    stale model is reused. Part of every ``FitSpec`` key (``irlbench.methods.fitting``)."""
     model_cls: ClassVar[type[RewardModel]]
 
     @classmethod

@@ -11,10 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from methods.base import LogFn, ObsBatch, RewardLearner, RewardModel
-from tasks.demos import DemoSet
-from tasks.errors import ShapeError
+from irlbench.methods.base import LogFn, ObsBatch, RewardLearner, RewardModel
+from irlbench.tasks.demos import DemoSet
+from irlbench.tasks.errors import ShapeError
 
 
 @dataclass(frozen=True)

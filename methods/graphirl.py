@@ -7,9 +7,9 @@ arXiv:2207.14299 (https://arxiv.org/abs/2207.14299). Implemented from
 * §1.1 — per-frame object boxes → node features (4 box coordinates + the N centroid distances),
   and the xArm box augmentation (vertical flip, scalar shift);
 * §1.2 — the Spatial Interaction Encoder (self, relation and affector residual blocks, mean readout);
-* §1.3, §2.2 — training with the deterministic TCC loss (``methods.nets.tcc``), Adam;
+* §1.3, §2.2 — training with the deterministic TCC loss (``irlbench.methods.nets.tcc``), Adam;
 * §1.4, §1.5 — goal embedding g, distance scale, and reward −scale·‖φ(s) − g‖₂
-  (``methods.nets.goal_reward``).
+  (``irlbench.methods.nets.goal_reward``).
 
 Defaults are the paper's Table 3 (appendix): 90 frames, batch 2, lr 1e-5, weight decay 1e-5,
 12000 iterations, embedding 128, temperature 0.1. The released code does not ship these values,
@@ -40,14 +40,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from irlbench.methods.base import LogFn, ObsBatch, RewardLearner
+from irlbench.methods.nets.goal_reward import EmbeddingRewardModel
+from irlbench.methods.nets.samplers import SAMPLERS, make_sampler
+from irlbench.methods.nets.tcc import LOSS_TYPES, SIMILARITIES, tcc_loss
+from irlbench.tasks.demos import DemoSet
+from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError
 from torch import nn
-
-from methods.base import LogFn, ObsBatch, RewardLearner
-from methods.nets.goal_reward import EmbeddingRewardModel
-from methods.nets.samplers import SAMPLERS, make_sampler
-from methods.nets.tcc import LOSS_TYPES, SIMILARITIES, tcc_loss
-from tasks.demos import DemoSet
-from tasks.errors import ConfigError, CorruptFileError, ShapeError
 
 # xArm box augmentation (§1.1): drawn once per sampled video, applied to all its frames.
 FLIP_PROB = 0.3

@@ -5,7 +5,7 @@ ICLR 2017, arXiv:1703.02949 (https://arxiv.org/abs/1703.02949), in the form XIRL
 baseline. Implemented from ``reference/methods_and_tasks_spec.md``:
 
 * §3.2 — ``resnet18_linear_ae``: a ResNet-18 encoder with a Linear head to 32, plus a U-Net decoder
-  (``methods.nets.encoders.UNetDecoder``) that reconstructs the frame at ¼ resolution from the
+  (``irlbench.methods.nets.encoders.UNetDecoder``) that reconstructs the frame at ¼ resolution from the
   trunk's feature maps;
 * §3.2 — 15 frames per video from the ``variable_strided`` sampler (frame k of every video sits at the
   same fraction k/15 of its length: time-normalised alignment), 4 videos per batch;
@@ -33,13 +33,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 import torch.nn.functional as F
-
-from methods.base import LogFn, RewardLearner
-from methods.nets.encoders import FrameEmbeddingModel, UNetDecoder, check_vision_config, init_encoder
-from methods.nets.frames import AUGMENTATIONS, demo_videos, video_batch
-from methods.nets.samplers import make_sampler
-from tasks.demos import DemoSet
-from tasks.errors import ConfigError, ShapeError
+from irlbench.methods.base import LogFn, RewardLearner
+from irlbench.methods.nets.encoders import FrameEmbeddingModel, UNetDecoder, check_vision_config, init_encoder
+from irlbench.methods.nets.frames import AUGMENTATIONS, demo_videos, video_batch
+from irlbench.methods.nets.samplers import make_sampler
+from irlbench.tasks.demos import DemoSet
+from irlbench.tasks.errors import ConfigError, ShapeError
 
 
 @dataclass(frozen=True)

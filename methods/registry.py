@@ -19,17 +19,18 @@ from contextlib import contextmanager
 from importlib.metadata import entry_points
 from pathlib import Path
 
-from methods.base import RewardLearner, RewardModel
-from tasks.registry import Registry
+from irlbench.methods.base import RewardLearner, RewardModel, read_model_json
+from irlbench.tasks.errors import CorruptFileError
+from irlbench.tasks.registry import Registry
 
 ENTRY_POINT_GROUP = "irlbench.methods"
 
 registry: Registry[type[RewardLearner]] = Registry("method")
-registry.register("env_reward", "methods.env_reward:EnvRewardLearner")
-registry.register("graphirl", "methods.graphirl:GraphIRLLearner")
-registry.register("lifs", "methods.lifs:LIFSLearner")
-registry.register("tcn", "methods.tcn:TCNLearner")
-registry.register("xirl", "methods.xirl:XIRLLearner")
+registry.register("env_reward", "irlbench.methods.env_reward:EnvRewardLearner")
+registry.register("graphirl", "irlbench.methods.graphirl:GraphIRLLearner")
+registry.register("lifs", "irlbench.methods.lifs:LIFSLearner")
+registry.register("tcn", "irlbench.methods.tcn:TCNLearner")
+registry.register("xirl", "irlbench.methods.xirl:XIRLLearner")
 
 BUILTINS = tuple(registry.names())
 """The methods that ship with irlbench (``env_reward``, ``graphirl``, ``lifs``, ``tcn``, ``xirl``)."""
@@ -92,6 +93,17 @@ def get_learner(name: str) -> RewardLearner:
     return registry.get(name)()
 
 
-def load_model(folder: Path) -> RewardModel:
-    """Load any saved reward model; the method is read from its ``model.json``."""
-    return RewardModel.load(folder)
+def load_model(folder: Path, method: str | None = None) -> RewardModel:
+    """Load a saved reward model; its method is read from its ``model.json``.
+
+    With ``method``, a checkpoint saved by another method is refused (a folder published under the wrong
+    name must not report one method's numbers as another's).
+    """
+    folder = Path(folder)
+    doc = read_model_json(folder)
+    if method is not None and doc["method"] != method:
+        raise CorruptFileError(f"checkpoint {folder} holds a {doc['method']!r} model, not {method!r}; "
+                               f"give a folder saved by {method!r}, or fit {method!r} again")
+    learner = get_learner(doc["method"])
+    config = learner.make_config(doc.get("config", {}))
+    return learner.model_cls(config, doc.get("meta", {})).load_tensors_from(folder)

@@ -31,13 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-
-from methods.base import LogFn, RewardLearner
-from methods.nets.encoders import FrameEmbeddingModel, check_vision_config, init_encoder
-from methods.nets.frames import AUGMENTATIONS, demo_videos, video_batch
-from methods.nets.samplers import make_sampler
-from tasks.demos import DemoSet
-from tasks.errors import ConfigError, ShapeError
+from irlbench.methods.base import LogFn, RewardLearner
+from irlbench.methods.nets.encoders import FrameEmbeddingModel, check_vision_config, init_encoder
+from irlbench.methods.nets.frames import AUGMENTATIONS, demo_videos, video_batch
+from irlbench.methods.nets.samplers import make_sampler
+from irlbench.tasks.demos import DemoSet
+from irlbench.tasks.errors import ConfigError, ShapeError
 
 MARGIN = 1.0
 """Hinge margin on the negatives' scaled distance; hard-coded in the reference (§3.1, §9 item 9)."""

@@ -28,11 +28,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from irlbench.methods.base import LogFn, ObsBatch, RewardLearner, RewardModel
+from irlbench.tasks.demos import DemoSet
+from irlbench.tasks.errors import ConfigError, ShapeError
 from torch import nn
-
-from methods.base import LogFn, ObsBatch, RewardLearner, RewardModel
-from tasks.demos import DemoSet
-from tasks.errors import ConfigError, ShapeError
 
 # --- 1. The config: every hyperparameter, with the paper's value as its default -------------------
 

@@ -2,12 +2,12 @@
 
 Use it in a method's tests (built-in or in an outside package)::
 
-    from methods.testing import check_learner
+    from irlbench.methods.testing import check_learner
 
     def test_my_method_conforms(tiny_demos):
         check_learner("my_method", tiny_demos, {"iterations": 3})
 
-``check_learner`` fits the learner on a tiny DemoSet and asserts the contract of ``methods.base``:
+``check_learner`` fits the learner on a tiny DemoSet and asserts the contract of ``irlbench.methods.base``:
 
 1. the learner declares ``name``, ``consumes`` (a subset of ``frames``, ``boxes``, ``state``), a frozen
    dataclass ``config_cls`` whose defaults build, and a ``model_cls`` whose ``method`` is its name;
@@ -17,7 +17,7 @@ Use it in a method's tests (built-in or in an outside package)::
 4. batch-size invariance: scoring the batch whole, one observation at a time, or in uneven chunks
    gives the same rewards;
 5. the same demos, config and seed give the same model (the same tensors and rewards);
-6. ``save`` then ``methods.load_model`` gives a model of the same class with the same config,
+6. ``save`` then ``irlbench.methods.load_model`` gives a model of the same class with the same config,
    meta, tensors and rewards;
 7. a checkpoint of another method is refused by ``model_cls.load`` with a ``CorruptFileError``;
 8. a batch missing an input the method consumes is refused with a ``ShapeError`` (not a crash).
@@ -37,11 +37,10 @@ from typing import Any
 
 import numpy as np
 import torch
-
-from methods.base import INPUTS, ObsBatch, RewardLearner, RewardModel
-from methods.registry import get_learner, load_model, names, registered
-from tasks.demos import DemoSet
-from tasks.errors import CorruptFileError, ShapeError
+from irlbench.methods.base import INPUTS, ObsBatch, RewardLearner, RewardModel
+from irlbench.methods.registry import get_learner, load_model, names, registered
+from irlbench.tasks.demos import DemoSet
+from irlbench.tasks.errors import CorruptFileError, ShapeError
 
 
 class ConformanceError(AssertionError):
@@ -137,7 +136,7 @@ def _check(learner: RewardLearner, name: str, name_or_learner: str | RewardLearn
         fail("rewards are deterministic", "scoring the same batch twice gave different rewards")
 
     # 4. Batch-size invariance.
-    from methods.nets.goal_reward import slice_batch
+    from irlbench.methods.nets.goal_reward import slice_batch
 
     singles = np.concatenate([model.rewards(slice_batch(batch, i, i + 1)) for i in range(B)])
     cuts = [0, 1, 4, max(B // 2, 5), B]
@@ -180,12 +179,12 @@ def _check(learner: RewardLearner, name: str, name_or_learner: str | RewardLearn
         (other / "model.json").write_text(json.dumps(doc))
         (other / "weights.pt").write_bytes((folder / "weights.pt").read_bytes())
         try:
-            learner.model_cls.load(other)
+            load_model(other, method=learner.name)
         except CorruptFileError as err:
             if doc["method"] not in str(err):
                 fail("another method's checkpoint is refused", f"the error does not name the method: {err}")
         else:
-            fail("another method's checkpoint is refused", f"{learner.model_cls.__name__}.load accepted a "
+            fail("another method's checkpoint is refused", f"load_model(method={learner.name!r}) accepted a "
                  f"{doc['method']!r} checkpoint")
 
     # 8. Missing inputs are a clear error.

@@ -5,13 +5,13 @@ arXiv:2106.03911 (https://arxiv.org/abs/2106.03911). Implemented from
 ``reference/methods_and_tasks_spec.md``:
 
 * §2.1 — ResNet-18 trunk + Linear(512, 32) on 112×112 RGB in [0, 1], no mean/std normalisation
-  (``methods.nets.encoders``);
+  (``irlbench.methods.nets.encoders``);
 * §2.2 — the deterministic TCC loss, ``regression_mse``, ``l2`` similarity, softmax temperature 1.0
-  (XIRL's X-MAGICAL config overrides the base 0.1, §9 item 1), shared with GraphIRL (``methods.nets.tcc``);
+  (XIRL's X-MAGICAL config overrides the base 0.1, §9 item 1), shared with GraphIRL (``irlbench.methods.nets.tcc``);
 * §2.3 — 40 frames per video from the ``uniform`` sampler, 4 videos per batch;
-* §2.4 — random resized crop, colour jitter, grayscale, blur, one draw per video (``methods.nets.frames``);
+* §2.4 — random resized crop, colour jitter, grayscale, blur, one draw per video (``irlbench.methods.nets.frames``);
 * §2.5 — goal embedding g, distance scale 1/D₀ and reward −scale·‖φ(I) − g‖₂, exactly as GraphIRL's
-  (``methods.nets.goal_reward``, ``FrameEmbeddingModel``).
+  (``irlbench.methods.nets.goal_reward``, ``FrameEmbeddingModel``).
 
 Defaults are XIRL's X-MAGICAL pretraining config: Adam lr 1e-5, weight decay 1e-4, 4000 iterations,
 embedding 32.
@@ -27,7 +27,7 @@ Deviations from the reference, on purpose:
 4. Videos shorter than ``num_frames`` get repeated frame indices (``UniformSampler``), where the
    reference would index past their end. Context frames (``num_context_frames`` = 1 in the reference's
    X-MAGICAL config) are not implemented: each frame is embedded alone.
-5. Resizing is antialiased bilinear, not cv2 bicubic (``methods.nets.frames``, deviation 1).
+5. Resizing is antialiased bilinear, not cv2 bicubic (``irlbench.methods.nets.frames``, deviation 1).
 """
 
 from __future__ import annotations
@@ -36,14 +36,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-
-from methods.base import LogFn, RewardLearner
-from methods.nets.encoders import FrameEmbeddingModel, check_vision_config, init_encoder
-from methods.nets.frames import AUGMENTATIONS, demo_videos, video_batch
-from methods.nets.samplers import SAMPLERS, make_sampler
-from methods.nets.tcc import LOSS_TYPES, SIMILARITIES, tcc_loss
-from tasks.demos import DemoSet
-from tasks.errors import ConfigError
+from irlbench.methods.base import LogFn, RewardLearner
+from irlbench.methods.nets.encoders import FrameEmbeddingModel, check_vision_config, init_encoder
+from irlbench.methods.nets.frames import AUGMENTATIONS, demo_videos, video_batch
+from irlbench.methods.nets.samplers import SAMPLERS, make_sampler
+from irlbench.methods.nets.tcc import LOSS_TYPES, SIMILARITIES, tcc_loss
+from irlbench.tasks.demos import DemoSet
+from irlbench.tasks.errors import ConfigError
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,8 @@
 
 Appendix C.1: the paper's X-MAGICAL demos come from five uniquely seeded SAC policies per
 embodiment, trained on the environment reward (2M steps each), 200 rollouts from each. This
-trains such policies with the same SAC as every run (``protocols.rl``) and writes them where
-``tasks.xmagical.experts`` reads them::
+trains such policies with the same SAC as every run (``irlbench.protocols.rl``) and writes them where
+``irlbench.tasks.xmagical.experts`` reads them::
 
     <root>/<embodiment>-<variant>/policy_<k>.pt    # the actor's state_dict (weights only)
     <root>/<embodiment>-<variant>/policy_<k>.json  # architecture and provenance
@@ -19,9 +19,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
-
-from protocols.rl import train_sac
-from protocols.spec import RLConfig, versions
+from irlbench.protocols.rl import train_sac
+from irlbench.protocols.spec import RLConfig, versions
 
 SAC_FORMAT = "irlbench-sac-actor-1"
 ACTOR_KEYS = ("latent_pi.", "mu.", "log_std.")
@@ -42,8 +41,8 @@ def save_actor(agent, pt: Path, meta: dict) -> Path:
 def train_sac_expert(spec: str, k: int, rl: RLConfig, root: Path,
                      on_eval: Callable[[dict], None] | None = None) -> Path:
     """Train expert ``k`` (seed ``k``) of ``spec`` on the env reward; returns its ``.pt`` path."""
-    from methods.env_reward import EnvRewardConfig, EnvRewardModel
-    from tasks import get_task
+    from irlbench.methods.env_reward import EnvRewardConfig, EnvRewardModel
+    from irlbench.tasks import get_task
 
     task = get_task(spec)
     tspec = task.resolve(spec)

@@ -12,9 +12,9 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from protocols.spec import DemoSelection, RLConfig, RunSpec, content_hash
-from tasks.base import TaskSpec
-from tasks.errors import ConfigError, UnknownNameError
+from irlbench.protocols.spec import DemoSelection, RLConfig, RunSpec, content_hash
+from irlbench.tasks.base import TaskSpec
+from irlbench.tasks.errors import ConfigError, UnknownNameError
 
 PROTOCOL_DIR = Path(__file__).parent / "files"
 PROFILES = ("smoke", "small", "paper")
@@ -71,7 +71,7 @@ class Protocol:
     metric: str = "success"
     figure: str = "curves"
     published: str = ""
-    """Key of the paper's numbers in ``reports.published`` to print beside ours."""
+    """Key of the paper's numbers in ``irlbench.reports.published`` to print beside ours."""
 
     def profile(self, name: str) -> Profile:
         if name not in self.profiles:
@@ -100,8 +100,8 @@ class Protocol:
 
     def expand(self, profile: str) -> list[RunSpec]:
         """The grid of runs for ``profile``, in a fixed order."""
-        from methods.registry import get_learner
-        from tasks import get_task
+        from irlbench.methods.registry import get_learner
+        from irlbench.tasks import get_task
 
         prof = self.profile(profile)
         runs = []
@@ -134,7 +134,7 @@ class Protocol:
                     for seed in range(prof.seeds):
                         runs.append(RunSpec(
                             protocol=self.name, task=str(spec), method=method, seed=seed, rl=rl, demos=demos,
-                            method_config=tuple(sorted(overrides.items())),
+                            method_config=tuple(sorted(overrides.items())), method_code=learner.code_version,
                             fit_seed=0 if self.reward_seeds == "shared" else seed, profile=profile))
         return runs
 
@@ -236,8 +236,8 @@ def _tables(r: _Reader, key: str) -> dict[str, dict[str, Any]]:
 
 def load_protocol(name_or_path: str | Path) -> Protocol:
     """Load and validate a protocol by name (``quickstart``) or by path to a ``.toml`` file."""
-    from methods.registry import names as method_names
-    from tasks import registry as task_registry
+    from irlbench.methods.registry import names as method_names
+    from irlbench.tasks import registry as task_registry
 
     p = Path(name_or_path)
     if p.suffix != ".toml":

@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import shutil
 import time
 import traceback
 from abc import ABC, abstractmethod
@@ -26,85 +25,32 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from protocols.protocol import Protocol
-from protocols.spec import DemoSelection, RunResult, RunSpec, versions
-from protocols.speed import reference_speed
-from tasks.errors import ConfigError, IrlbenchError
+from irlbench.methods.fitting import FitSpec, fit_or_load, is_fitted
+from irlbench.protocols.protocol import Protocol
+from irlbench.protocols.spec import RunResult, RunSpec, versions
+from irlbench.protocols.speed import reference_speed
+from irlbench.tasks.errors import ConfigError, IrlbenchError
 
 # --- the three stages, each a plain function a worker can run ----------------------------------
 
 
-def demo_requests(sel: DemoSelection):
-    from tasks.demos import DemoRequest
-
-    return [DemoRequest(spec=s, n=sel.pool or sel.n, seed=sel.seed, demonstrator=sel.demonstrator, views=sel.views,
-                        image_size=sel.image_size) for s in sel.specs]
-
-
-def prepare_demos(sel: DemoSelection, cache: Path):
-    """The demos of a selection: the first ``n`` of each spec's pool (generated once into ``cache/demos``)."""
-    from tasks.demos import DemoSet, load_or_collect
-
-    return DemoSet.concat([load_or_collect(req, cache / "demos").take(sel.n) for req in demo_requests(sel)])
-
-
 def _make_demo_set(req, cache: Path) -> str:
-    from tasks.demos import load_or_collect
+    from irlbench.tasks.demos import load_or_collect
 
-    demos = load_or_collect(req, cache / "demos")
-    return demos.key
-
-
-def model_folder(spec: RunSpec, cache: Path) -> Path:
-    return cache / "models" / f"{spec.method}-{spec.fit_key}"
-
-
-def fit_reward(spec: RunSpec, cache: Path):
-    """The reward model of a run: loaded from the cache, or fitted and saved there atomically."""
-    from methods.registry import get_learner, load_model
-
-    folder = model_folder(spec, cache)
-    if (folder / "model.json").exists():
-        return load_model(folder)
-    learner = get_learner(spec.method)
-    config = learner.make_config(dict(spec.method_config))
-    t0 = time.perf_counter()
-    curve: list[dict] = []
-    if spec.demos is None:  # a method that learns nothing (env_reward)
-        model = learner.model_cls(config, {})
-        demo_key = None
-    else:
-        demos = prepare_demos(spec.demos, cache)
-        model = learner.fit(demos, config, seed=spec.fit_seed, log=lambda step, v: curve.append({"step": step, **v}))
-        demo_key = demos.key
-    fit_s = time.perf_counter() - t0
-    model.meta["fit_seconds"] = fit_s
-    if spec.demos is not None:  # an empty "fit" has no time to scale
-        model.meta["fit_speed_ref"] = reference_speed()
-    tmp = folder.with_name(f"{folder.name}.tmp{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    model.save(tmp)
-    (tmp / "fit.json").write_text(json.dumps({"curve": curve, "fit_s": fit_s, "demo_key": demo_key,
-                                              "versions": versions()}, indent=1))
-    try:
-        os.replace(tmp, folder)
-    except OSError:  # another worker finished the same model first: identical by construction
-        shutil.rmtree(tmp, ignore_errors=True)
-    return model
+    return load_or_collect(req, cache / "demos").key
 
 
 def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | None = None) -> RunResult:
     """One run, start to finish: reward model (cached), SAC on it, evaluation curve."""
     import torch
-
-    from methods.registry import get_learner
-    from protocols.rl import train_sac
-    from tasks import get_task
+    from irlbench.methods.registry import get_learner
+    from irlbench.protocols.rl import train_sac
+    from irlbench.tasks import get_task
 
     speed = reference_speed()  # before the clock starts: not part of the run's time
     t0 = time.perf_counter()
     torch.manual_seed(spec.seed)
-    model = fit_reward(spec, cache)
+    model = fit_or_load(spec.fit, cache, speed=reference_speed)
     t_fit = time.perf_counter() - t0
     task = get_task(spec.task)
     tspec = task.resolve(spec.task)
@@ -119,7 +65,7 @@ def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | No
     curve, timings = train_sac(make_env, model, spec.rl, spec.seed, on_eval)
     timings.update({"model_s": t_fit, "total_s": time.perf_counter() - t0, "speed_ref": speed})
     return RunResult(run_id=spec.run_id, spec=spec.to_json(), curve=curve, timings=timings, versions=versions(),
-                     reward_model={"method": spec.method, "fit_key": spec.fit_key,
+                     reward_model={"method": spec.method, "fit_key": spec.fit.key,
                                    **{k: v for k, v in model.meta.items() if isinstance(v, str | int | float | bool)}})
 
 
@@ -132,8 +78,8 @@ def _worker(kind: str, item: Any, cache: str) -> Any:
     if kind == "demos":
         return _make_demo_set(item, cache_path)
     if kind == "fit":
-        fit_reward(item, cache_path)
-        return item.fit_key
+        fit_or_load(item, cache_path, speed=reference_speed)
+        return item.key
     if kind == "run":
         return execute_run(item, cache_path)
     raise ValueError(f"unknown stage {kind!r}")
@@ -353,27 +299,27 @@ def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | 
     report = progress or (lambda p: None)
     try:
         # Stage 1: demo sets not yet cached (only for models not yet fitted).
-        unfitted = {r.fit_key: r for r in todo if not (model_folder(r, cache) / "model.json").exists()}
-        reqs = {req.recipe(): req for r in unfitted.values() if r.demos for req in demo_requests(r.demos)}
+        unfitted: dict[str, FitSpec] = {r.fit.key: r.fit for r in todo if not is_fitted(r.fit, cache)}
+        reqs = {req.recipe(): req for f in unfitted.values() if f.demos for req in f.demos.requests()}
         missing = [q for k, q in sorted(reqs.items()) if not (cache / "demos" / k / "manifest.json").exists()]
         failed_demos = _stage(executor, "demos", missing, cache, report,
                               lambda q: f"{q.n} {q.demonstrator or 'default'} demos of {q.spec}", summary)
         failed_recipes = {q.recipe() for q in failed_demos}
         # Stage 2: reward models, once per fit key (skipping those whose demos failed).
-        fits = [r for r in unfitted.values()
-                if not (r.demos and {q.recipe() for q in demo_requests(r.demos)} & failed_recipes)]
-        failed_fits = {r.fit_key for r in _stage(executor, "fit", fits, cache, report,
-                                                 lambda r: f"fit {r.method} ({r.fit_key})", summary)}
-        failed_fits |= set(unfitted) - {r.fit_key for r in fits}
+        fits = [f for f in unfitted.values()
+                if not (f.demos and {q.recipe() for q in f.demos.requests()} & failed_recipes)]
+        failed_fits = {f.key for f in _stage(executor, "fit", fits, cache, report,
+                                             lambda f: f"{f.label()} ({f.key})", summary)}
+        failed_fits |= set(unfitted) - {f.key for f in fits}
         # Stage 3: RL runs; each result is written as soon as it arrives.
         def save(r: RunSpec, result: RunResult) -> None:
             result.save(run_dir / f"{r.run_id}.json")
             summary.finished += 1
 
         for r in todo:
-            if r.fit_key in failed_fits:
+            if r.fit.key in failed_fits:
                 summary.failures.append((f"run: {r.label()}", "skipped: its reward model could not be made"))
-        _stage(executor, "run", [r for r in todo if r.fit_key not in failed_fits], cache, report,
+        _stage(executor, "run", [r for r in todo if r.fit.key not in failed_fits], cache, report,
                lambda r: r.label(), summary, on_result=save)
     finally:
         if own_executor:

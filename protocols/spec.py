@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import platform
@@ -11,31 +10,14 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tasks.errors import CorruptFileError
+from irlbench.methods.fitting import FitSpec
+from irlbench.tasks.demos import DemoSelection, content_hash
+from irlbench.tasks.errors import CorruptFileError
+
+__all__ = ["DemoSelection", "FitSpec", "RLConfig", "RunResult", "RunSpec", "content_hash", "versions"]
 
 RUN_CODE_VERSION = 1
 """Bump when a change to RL, evaluation or execution changes what a RunSpec produces."""
-
-
-def content_hash(obj: Any, n: int = 16) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:n]
-
-
-@dataclass(frozen=True)
-class DemoSelection:
-    """Which demos a reward is learned from: the first ``n`` of a cached set of ``pool`` demos per spec.
-
-    Demo-count ablations share one generated pool per spec and take nested prefixes of it.
-    """
-
-    specs: tuple[str, ...]
-    demonstrator: str
-    n: int
-    seed: int = 0
-    views: tuple[str, ...] = ()
-    image_size: int = 84
-    pool: int = 0
-    """Size of the generated set per spec (0: ``n``)."""
 
 
 @dataclass(frozen=True)
@@ -84,11 +66,18 @@ class RunSpec:
     demos: DemoSelection | None = None
     method_config: tuple[tuple[str, Any], ...] = ()
     fit_seed: int = 0
+    method_code: int = 1
+    """The method's ``RewardLearner.code_version``: a new version of a method is a new run (and a new fit)."""
     profile: str = field(default="", compare=False)
+    preset: str = field(default="", compare=False)
+    """The method preset ``method_config`` was resolved from: a label, like ``profile``."""
 
     def content(self) -> dict:
         d = asdict(self)
         d.pop("profile")
+        d.pop("preset")
+        if d["method_code"] == 1:  # as before versions existed: stored runs keep their ids
+            del d["method_code"]
         for key, before in RL_FIELDS_ADDED.items():
             if d["rl"][key] == before:
                 del d["rl"][key]
@@ -114,10 +103,10 @@ class RunSpec:
         return content_hash(d)
 
     @property
-    def fit_key(self) -> str:
-        """Hash of what fixes the fitted reward model, shared by runs that differ only in RL."""
-        return content_hash({"method": self.method, "config": list(self.method_config),
-                             "demos": asdict(self.demos) if self.demos else None, "fit_seed": self.fit_seed})
+    def fit(self) -> FitSpec:
+        """The reward fit this run uses, shared by runs that differ only in RL."""
+        return FitSpec(method=self.method, config=self.method_config, demos=self.demos, fit_seed=self.fit_seed,
+                       code_version=self.method_code, preset=self.preset)
 
     def label(self) -> str:
         return f"{self.method} on {self.task} seed {self.seed}"
@@ -132,7 +121,7 @@ class RunSpec:
         rl["net_arch"] = tuple(rl["net_arch"])
         demos = d.pop("demos")
         if demos is not None:
-            demos = DemoSelection(**{**demos, "specs": tuple(demos["specs"]), "views": tuple(demos["views"])})
+            demos = DemoSelection.from_json(demos)
         mc = tuple((k, v) for k, v in d.pop("method_config"))
         return cls(rl=RLConfig(**rl), demos=demos, method_config=mc, **d)
 

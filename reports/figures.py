@@ -19,9 +19,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-
-from reports.reward_curves import example_episodes  # noqa: E402
-from reports.stats import bootstrap_ci  # noqa: E402
+from irlbench.reports.reward_curves import example_episodes  # noqa: E402
+from irlbench.reports.stats import bootstrap_ci  # noqa: E402
 
 COLORS = {"env_reward": "black", "graphirl": "tab:red", "xirl": "tab:blue", "tcn": "tab:green", "lifs": "tab:purple"}
 BAND = "mean over seeds, 95% bootstrap band"

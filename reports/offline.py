@@ -10,7 +10,7 @@ written to ``offline_check.json`` in the protocol's results folder, and the next
 * drops rows whose fit no run of the folder uses any more.
 
 A row records which check produced it (``check``) and when (``measured``); ``spread`` (the embedding's
-relative spread, ``reports.reward_curves.embedding_spread``) is None for rows measured before it existed
+relative spread, ``irlbench.reports.reward_curves.embedding_spread``) is None for rows measured before it existed
 and for rewards without an embedding.
 """
 
@@ -23,10 +23,10 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from methods.registry import load_model
-from reports.figures import in_order
-from reports.reward_curves import kendall_tau_on_demos
-from tasks.errors import ConfigError
+from irlbench.methods.registry import load_model
+from irlbench.reports.figures import in_order
+from irlbench.reports.reward_curves import kendall_tau_on_demos
+from irlbench.tasks.errors import ConfigError
 
 OFFLINE_FILE = "offline_check.json"
 CHECK = "kendall-tau-vs-time, 16 fresh successful demos, seed 100000"
@@ -102,7 +102,7 @@ def offline_check(results: Sequence, out: Path, folder: Path, measure: bool = Tr
     """The offline check's rows for a protocol's results, and where their reward models are still cached.
 
     Args:
-        results: the protocol's run results (``protocols.runner.iter_results``).
+        results: the protocol's run results (``irlbench.protocols.runner.iter_results``).
         out: the results root, whose ``cache/models`` holds the fitted models.
         folder: the protocol's results folder, where ``offline_check.json`` is read and written.
         measure: measure the rows that are not stored, from the cached models; False: stored rows only.
@@ -110,7 +110,7 @@ def offline_check(results: Sequence, out: Path, folder: Path, measure: bool = Tr
     Returns:
         ``(rows, cached)``: one row per fitted reward that has one (stored or measured now), and per
         (task, method, demos) the model folder of the first cached one of its fits with that fit's run spec
-        (load it with ``methods.registry.load_model``). Only the models measured now are loaded.
+        (load it with ``irlbench.methods.registry.load_model``). Only the models measured now are loaded.
     """
     stored = load_rows(folder)
     rows: dict[Key, dict[str, Any]] = {}

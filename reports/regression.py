@@ -16,10 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from irlbench.protocols.protocol import Protocol
+from irlbench.tasks.errors import ConfigError, CorruptFileError
 from scipy.stats import mannwhitneyu
-
-from protocols.protocol import Protocol
-from tasks.errors import ConfigError, CorruptFileError
 
 BASELINE_DIR = Path(__file__).parent / "baselines"
 ALPHA = 0.05

@@ -14,14 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-
-from methods.registry import get_learner, load_model
-from protocols.protocol import Protocol
-from protocols.rl import SECONDARY
-from protocols.runner import iter_results, results_folder
-from protocols.speed import REFERENCE_WORK, read_calibration
-from reports import offline
-from reports.figures import (
+from irlbench.methods.registry import get_learner, load_model
+from irlbench.protocols.protocol import Protocol
+from irlbench.protocols.rl import SECONDARY
+from irlbench.protocols.runner import iter_results, results_folder
+from irlbench.protocols.speed import REFERENCE_WORK, read_calibration
+from irlbench.reports import offline
+from irlbench.reports.figures import (
     COLORS,
     curve_figure,
     demo_count_figure,
@@ -29,10 +28,10 @@ from reports.figures import (
     in_order,
     reward_curve_figure,
 )
-from reports.ordering import AT_FLOOR, FLOOR, check_ordering, ordering_markdown
-from reports.published import CLAIMS, ORDERINGS, PUBLISHED
-from reports.results import curves_frame, finals_frame
-from reports.stats import summarize
+from irlbench.reports.ordering import AT_FLOOR, FLOOR, check_ordering, ordering_markdown
+from irlbench.reports.published import CLAIMS, ORDERINGS, PUBLISHED
+from irlbench.reports.results import curves_frame, finals_frame
+from irlbench.reports.stats import summarize
 
 __all__ = ["COLORS", "make_report"]
 
@@ -92,9 +91,9 @@ def secondary_markdown(finals: pd.DataFrame, cells: list, profile: str, ordering
 
 def zero_action_markdown(results: list, order, metric: str, profile: str) -> list[str]:
     """What a policy that never acts scores on each task, on the same evaluation episodes as the runs' seeds."""
-    from protocols.rl import zero_action_evaluation
-    from protocols.spec import RunSpec
-    from tasks import get_task
+    from irlbench.protocols.rl import zero_action_evaluation
+    from irlbench.protocols.spec import RunSpec
+    from irlbench.tasks import get_task
 
     rl_of: dict[tuple[str, int], object] = {}
     for res in results:
@@ -166,16 +165,16 @@ def notes_hours(results: list, notes_speed: float) -> tuple[float, int]:
 
 
 def speed_summary(results: list, calibration: dict | None = None) -> str:
-    """The machine speed its runs and fits recorded (``protocols.speed``), as a sentence for the report.
+    """The machine speed its runs and fits recorded (``irlbench.protocols.speed``), as a sentence for the report.
 
-    With a ``calibration`` (``protocols.speed.read_calibration``), also the hours scaled to the environment
+    With a ``calibration`` (``irlbench.protocols.speed.read_calibration``), also the hours scaled to the environment
     notes' machine.
     """
     speeds = [r.timings["speed_ref"] for r in results if "speed_ref" in r.timings]
     fit_speeds = {(r.reward_model or {}).get("fit_key"): r.reward_model["fit_speed_ref"]
                   for r in results if "fit_speed_ref" in (r.reward_model or {})}
     if not speeds and not fit_speeds:
-        return ("Machine speed: not recorded (these runs predate `protocols.speed`), so these hours cannot be "
+        return ("Machine speed: not recorded (these runs predate `irlbench.protocols.speed`), so these hours cannot be "
                 "scaled to another machine or day.")
     both = speeds + list(fit_speeds.values())
     q = np.percentile(both, [0, 50, 100])

@@ -11,7 +11,7 @@ of them was fitted on:
 * **rollouts on the task's own env** (the RL embodiment, where the reward will be used): τ along
   successful scripted-expert episodes, and the gap between the reward at the end of successful
   episodes and at the end of failed ones, the failures being the expert slowed until it runs out
-  of time before reaching the goal (``reports.reward_curves``; appendix Figure 12's failure).
+  of time before reaching the goal (``irlbench.reports.reward_curves``; appendix Figure 12's failure).
   ``separation`` is the fraction of (success, failure) pairs whose success ends higher.
 
 It writes ``summary.json``, ``summary.md`` and ``reward_curves.png``/``.pdf`` (every method on the same
@@ -42,17 +42,21 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from irlbench.methods.base import ObsBatch, RewardModel  # noqa: E402
+from irlbench.methods.fitting import FitSpec, fit_or_load, model_folder  # noqa: E402
+from irlbench.methods.registry import get_learner, load_model  # noqa: E402
+from irlbench.protocols.speed import reference_speed  # noqa: E402
+from irlbench.reports.figures import COLORS, save_figure  # noqa: E402
+from irlbench.reports.reward_curves import Episode, SlowedPolicy, rollout  # noqa: E402
+from irlbench.tasks import get_task  # noqa: E402
+from irlbench.tasks.demos import (  # noqa: E402
+    DemoRequest,
+    DemoSelection,  # noqa: E402
+    DemoSet,
+    load_or_collect,
+)
+from irlbench.tasks.errors import ConfigError, UnknownNameError  # noqa: E402
 from scipy.stats import kendalltau  # noqa: E402
-
-from methods.base import ObsBatch, RewardModel  # noqa: E402
-from methods.registry import get_learner, load_model  # noqa: E402
-from protocols.runner import fit_reward, model_folder  # noqa: E402
-from protocols.spec import DemoSelection, RLConfig, RunSpec  # noqa: E402
-from reports.figures import COLORS, save_figure  # noqa: E402
-from reports.reward_curves import Episode, SlowedPolicy, rollout  # noqa: E402
-from tasks import get_task  # noqa: E402
-from tasks.demos import DemoRequest, DemoSet, load_or_collect  # noqa: E402
-from tasks.errors import ConfigError, UnknownNameError  # noqa: E402
 
 HELDOUT_SEED = 100_000
 """First seed of the held-out demos (training demos use seeds from 0; the same as ``kendall_tau_on_demos``)."""
@@ -296,13 +300,12 @@ def reward_check(methods: Sequence[str], task: str, profile: str | CheckProfile 
         if learner.consumes:
             demos = DemoSelection(specs=(spec,), demonstrator=demonstrator, n=n_train, seed=0,
                                   views=views if "frames" in learner.consumes else (), image_size=prof.image_size)
-        run = RunSpec(protocol="reward-check", task=spec, method=m, seed=0, demos=demos, fit_seed=fit_seed,
-                      rl=RLConfig(total_steps=1, eval_every=1, eval_episodes=1),
-                      method_config=tuple(sorted(config.items())), profile=prof.name)
-        folder = model_folder(run, cache)
+        fit = FitSpec(method=m, config=tuple(sorted(config.items())), demos=demos, fit_seed=fit_seed,
+                      code_version=learner.code_version)
+        folder = model_folder(fit, cache)
         say(f"{'loading' if (folder / 'model.json').exists() else 'fitting'} {m} "
             f"({n_train} {demonstrator} demos of {spec}) -> {folder}")
-        models[m] = fit_reward(run, cache)
+        models[m] = fit_or_load(fit, cache, speed=reference_speed)
         rows_meta[m] = {"model": str(folder), "config": config,
                         "fit_seconds": models[m].meta.get("fit_seconds", time.perf_counter() - t0)}
 

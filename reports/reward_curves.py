@@ -10,11 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from irlbench.methods.base import ObsBatch, RewardModel
+from irlbench.tasks import get_task
+from irlbench.tasks.demos import DemoRequest, collect_demos
 from scipy.stats import kendalltau
-
-from methods.base import ObsBatch, RewardModel
-from tasks import get_task
-from tasks.demos import DemoRequest, collect_demos
 
 
 @dataclass

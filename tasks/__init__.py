@@ -8,49 +8,50 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from tasks.base import Policy, Task, TaskSpec
-from tasks.errors import ConfigError, CorruptFileError, IrlbenchError, ShapeError, UnknownNameError
-from tasks.registry import Registry
+from irlbench.tasks.base import Policy, Task, TaskSpec
+from irlbench.tasks.errors import ConfigError, CorruptFileError, IrlbenchError, ShapeError, UnknownNameError
+from irlbench.tasks.registry import Registry
 
 if TYPE_CHECKING:
     import gymnasium as gym
 
 registry: Registry[type[Task]] = Registry("task")
-registry.register("xarm/reach", "tasks.xarm.reach:ReachTask")
-registry.register("xarm/push", "tasks.xarm.push:PushTask")
-registry.register("xarm/peg-in-box", "tasks.xarm.peg_in_box:PegInBoxTask")
-registry.register("mujoco/state-pusher", "tasks.pusher.state_pusher:StatePusherTask")
-registry.register("xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopTask")
+registry.register("xarm/reach", "irlbench.tasks.xarm.reach:ReachTask")
+registry.register("xarm/push", "irlbench.tasks.xarm.push:PushTask")
+registry.register("xarm/peg-in-box", "irlbench.tasks.xarm.peg_in_box:PegInBoxTask")
+registry.register("mujoco/state-pusher", "irlbench.tasks.pusher.state_pusher:StatePusherTask")
+registry.register("xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopTask")
 
 _GYM_IDS = {
-    "irlbench/XArmReach-v0": ("xarm/reach", "tasks.xarm.reach:ReachEnv", {"max_episode_steps": 50}),
-    "irlbench/XArmPush-v0": ("xarm/push", "tasks.xarm.push:PushEnv", {"max_episode_steps": 50}),
-    "irlbench/XArmPegInBox-v0": ("xarm/peg-in-box", "tasks.xarm.peg_in_box:PegInBoxEnv", {"max_episode_steps": 50}),
+    "irlbench/XArmReach-v0": ("xarm/reach", "irlbench.tasks.xarm.reach:ReachEnv", {"max_episode_steps": 50}),
+    "irlbench/XArmPush-v0": ("xarm/push", "irlbench.tasks.xarm.push:PushEnv", {"max_episode_steps": 50}),
+    "irlbench/XArmPegInBox-v0": (
+        "xarm/peg-in-box", "irlbench.tasks.xarm.peg_in_box:PegInBoxEnv", {"max_episode_steps": 50}),
     "irlbench/StatePusher-v0": (
-        "mujoco/state-pusher", "tasks.pusher.state_pusher:StatePusherEnv", {"max_episode_steps": 100}),
+        "mujoco/state-pusher", "irlbench.tasks.pusher.state_pusher:StatePusherEnv", {"max_episode_steps": 100}),
     "irlbench/SweepToTop-Gripper-Standard-v0": (
-        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
         {"max_episode_steps": 100, "kwargs": {"embodiment": "gripper", "variant": "standard"}}),
     "irlbench/SweepToTop-Gripper-Diverse-v0": (
-        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
         {"max_episode_steps": 100, "kwargs": {"embodiment": "gripper", "variant": "diverse"}}),
     "irlbench/SweepToTop-Shortstick-Standard-v0": (
-        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
         {"max_episode_steps": 100, "kwargs": {"embodiment": "shortstick", "variant": "standard"}}),
     "irlbench/SweepToTop-Shortstick-Diverse-v0": (
-        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
         {"max_episode_steps": 100, "kwargs": {"embodiment": "shortstick", "variant": "diverse"}}),
     "irlbench/SweepToTop-Mediumstick-Standard-v0": (
-        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
         {"max_episode_steps": 100, "kwargs": {"embodiment": "mediumstick", "variant": "standard"}}),
     "irlbench/SweepToTop-Mediumstick-Diverse-v0": (
-        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
         {"max_episode_steps": 100, "kwargs": {"embodiment": "mediumstick", "variant": "diverse"}}),
     "irlbench/SweepToTop-Longstick-Standard-v0": (
-        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
         {"max_episode_steps": 50, "kwargs": {"embodiment": "longstick", "variant": "standard"}}),
     "irlbench/SweepToTop-Longstick-Diverse-v0": (
-        "xmagical/sweep-to-top", "tasks.xmagical.sweep_to_top:SweepToTopEnv",
+        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
         {"max_episode_steps": 50, "kwargs": {"embodiment": "longstick", "variant": "diverse"}}),
 }
 

@@ -23,8 +23,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-
-from tasks.errors import ConfigError, CorruptFileError, ShapeError
+from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError
 
 FORMAT_VERSION = 1
 DEMO_CODE_VERSION = 2
@@ -131,8 +130,9 @@ def _json_array(obj: object) -> np.ndarray:
     return np.frombuffer(json.dumps(obj, sort_keys=True).encode(), dtype=np.uint8)
 
 
-def _hash(obj: object) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+def content_hash(obj: object, n: int = 16) -> str:
+    """The first ``n`` hex digits of the sha256 of ``obj`` as sorted JSON: every key in irlbench is one."""
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:n]
 
 
 @dataclass(frozen=True)
@@ -153,11 +153,41 @@ class DemoRequest:
         object.__setattr__(self, "views", tuple(self.views))
 
     def recipe(self) -> str:
-        return _hash({**asdict(self), "code": DEMO_CODE_VERSION, "format": FORMAT_VERSION})
+        return content_hash({**asdict(self), "code": DEMO_CODE_VERSION, "format": FORMAT_VERSION})
 
     def command(self) -> str:
         return f"irlbench demos {self.spec} --n {self.n} --seed {self.seed}" + (
             f" --demonstrator {self.demonstrator}" if self.demonstrator else "")
+
+
+@dataclass(frozen=True)
+class DemoSelection:
+    """Which demos a reward is learned from: the first ``n`` of a cached set of ``pool`` demos per spec.
+
+    Demo-count ablations share one generated pool per spec and take nested prefixes of it.
+    """
+
+    specs: tuple[str, ...]
+    demonstrator: str
+    n: int
+    seed: int = 0
+    views: tuple[str, ...] = ()
+    image_size: int = 84
+    pool: int = 0
+    """Size of the generated set per spec (0: ``n``)."""
+
+    def requests(self) -> list[DemoRequest]:
+        """One request per spec: the pool each spec's demos are the first ``n`` of."""
+        return [DemoRequest(spec=s, n=self.pool or self.n, seed=self.seed, demonstrator=self.demonstrator,
+                            views=self.views, image_size=self.image_size) for s in self.specs]
+
+    def load(self, root: Path) -> DemoSet:
+        """The selected demos, each spec's pool generated once into ``root`` (a demo cache folder)."""
+        return DemoSet.concat([load_or_collect(req, root).take(self.n) for req in self.requests()])
+
+    @classmethod
+    def from_json(cls, d: dict) -> DemoSelection:
+        return cls(**{**d, "specs": tuple(d["specs"]), "views": tuple(d["views"])})
 
 
 class DemoSet(Sequence[Trajectory]):
@@ -191,7 +221,7 @@ class DemoSet(Sequence[Trajectory]):
     @property
     def key(self) -> str:
         """Content key: the same episodes in the same order give the same key."""
-        return _hash(self.hashes())
+        return content_hash(self.hashes())
 
     @property
     def success_rate(self) -> float:
@@ -266,7 +296,7 @@ def collect_demos(request: DemoRequest, *, progress: Callable[[int, int], None] 
     Episode seeds are ``seed, seed + 1, ...``; failures are skipped (and counted in ``attempts``),
     as the paper keeps only successful demonstrations.
     """
-    from tasks import get_task
+    from irlbench.tasks import get_task
 
     task = get_task(request.spec)
     spec = task.resolve(request.spec)

@@ -1,6 +1,6 @@
 """A small name -> object registry with lazy ``"module:attr"`` values.
 
-Used for tasks (here) and methods (``methods.registry``).
+Used for tasks (here) and methods (``irlbench.methods.registry``).
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import importlib
 from collections.abc import Iterator
 from typing import Generic, TypeVar
 
-from tasks.errors import ConfigError, UnknownNameError
+from irlbench.tasks.errors import ConfigError, UnknownNameError
 
 T = TypeVar("T")
 

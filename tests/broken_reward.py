@@ -10,6 +10,6 @@ import numpy as np
 
 
 def install() -> None:
-    from methods.graphirl import GraphIRLModel
+    from irlbench.methods.graphirl import GraphIRLModel
 
     GraphIRLModel.rewards = lambda self, batch: np.full(len(batch), -1.0, dtype=np.float32)

@@ -27,7 +27,7 @@ def test_demos_prints_key_and_success_rate(tmp_path, capsys):
 
 
 def test_speed_prints_the_ratio_and_writes_a_calibration_reports_can_read(tmp_path, capsys):
-    from protocols.speed import read_calibration
+    from irlbench.protocols.speed import read_calibration
 
     path = tmp_path / "speed.json"
     assert main(["speed", "--rounds", "1", "--sac-steps", "5", "--write", "--path", str(path)]) == 0

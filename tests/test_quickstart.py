@@ -7,11 +7,10 @@ GraphIRL's Kendall tau on held-out hand demos >= 0.8.
 from __future__ import annotations
 
 import pytest
-
-from protocols.protocol import load_protocol
-from protocols.runner import RayExecutor, run_protocol
-from reports.report import make_report
-from reports.results import curves_frame, finals_frame
+from irlbench.protocols.protocol import load_protocol
+from irlbench.protocols.runner import RayExecutor, run_protocol
+from irlbench.reports.report import make_report
+from irlbench.reports.results import curves_frame, finals_frame
 
 pytestmark = pytest.mark.slow
 

@@ -9,11 +9,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from protocols.protocol import load_protocol
-from protocols.runner import RayExecutor, run_protocol
-from reports.regression import baseline_path, compare, read_baseline
-from reports.results import curves_frame, finals_frame
+from irlbench.protocols.protocol import load_protocol
+from irlbench.protocols.runner import RayExecutor, run_protocol
+from irlbench.reports.regression import baseline_path, compare, read_baseline
+from irlbench.reports.results import curves_frame, finals_frame
 
 pytestmark = pytest.mark.slow
 

@@ -9,9 +9,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import TimeLimit
-
-from tasks.base import Task, TaskSpec
-from tasks.demos import Trajectory
+from irlbench.tasks.base import Task, TaskSpec
+from irlbench.tasks.demos import Trajectory
 
 HALF = 0.03
 
@@ -119,7 +118,7 @@ class ToyReachTask(Task):
 
 def register() -> None:
     """Register the toy task (a Ray ``worker_process_setup_hook`` for tests that use Ray)."""
-    import tasks
+    import irlbench.tasks
 
-    if "toy/reach" not in tasks.registry:
-        tasks.registry.register("toy/reach", "tests.toy_task:ToyReachTask")
+    if "toy/reach" not in irlbench.tasks.registry:
+        irlbench.tasks.registry.register("toy/reach", "tests.toy_task:ToyReachTask")

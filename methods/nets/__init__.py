@@ -8,9 +8,9 @@
 * ``frames`` — frame checks, view selection, resizing and video-consistent augmentation.
 """
 
-from methods.nets.goal_reward import EmbeddingRewardModel, goal_and_scale
-from methods.nets.samplers import SAMPLERS, FrameSampler, make_sampler
-from methods.nets.tcc import LOSS_TYPES, SIMILARITIES, tcc_loss
+from irlbench.methods.nets.goal_reward import EmbeddingRewardModel, goal_and_scale
+from irlbench.methods.nets.samplers import SAMPLERS, FrameSampler, make_sampler
+from irlbench.methods.nets.tcc import LOSS_TYPES, SIMILARITIES, tcc_loss
 
 __all__ = ["LOSS_TYPES", "SAMPLERS", "SIMILARITIES", "EmbeddingRewardModel", "FrameSampler", "goal_and_scale",
            "make_sampler", "tcc_loss"]

@@ -23,10 +23,8 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from torch import nn
-
-from methods.base import ObsBatch
-from methods.nets.frames import (
+from irlbench.methods.base import ObsBatch
+from irlbench.methods.nets.frames import (
     apply_augmentation,
     check_augmentations,
     check_frames,
@@ -35,9 +33,10 @@ from methods.nets.frames import (
     sample_augmentation,
     to_float,
 )
-from methods.nets.goal_reward import EmbeddingRewardModel, goal_and_scale
-from tasks.demos import Trajectory
-from tasks.errors import ConfigError, CorruptFileError, UnknownNameError
+from irlbench.methods.nets.goal_reward import EmbeddingRewardModel, goal_and_scale
+from irlbench.tasks.demos import Trajectory
+from irlbench.tasks.errors import ConfigError, CorruptFileError, UnknownNameError
+from torch import nn
 
 ENCODERS = ("resnet18", "small_cnn")
 

@@ -29,9 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 import torch.nn.functional as F
-
-from tasks.demos import DemoSet
-from tasks.errors import ConfigError, ShapeError
+from irlbench.tasks.demos import DemoSet
+from irlbench.tasks.errors import ConfigError, ShapeError
 
 AUGMENTATIONS = ("random_resized_crop", "color_jitter", "grayscale", "gaussian_blur")
 """The training augmentations of spec §2.4, in the order they are applied."""

@@ -19,11 +19,10 @@ from typing import Any
 
 import numpy as np
 import torch
+from irlbench.methods.base import ObsBatch, RewardModel
+from irlbench.tasks.demos import Trajectory
+from irlbench.tasks.errors import ConfigError, ShapeError
 from torch import nn
-
-from methods.base import ObsBatch, RewardModel
-from tasks.demos import Trajectory
-from tasks.errors import ConfigError, ShapeError
 
 
 def goal_and_scale(first: np.ndarray | torch.Tensor, last: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, float]:

@@ -14,8 +14,7 @@ from abc import ABC, abstractmethod
 from typing import ClassVar
 
 import numpy as np
-
-from tasks.errors import ConfigError, ShapeError, UnknownNameError
+from irlbench.tasks.errors import ConfigError, ShapeError, UnknownNameError
 
 
 class FrameSampler(ABC):

@@ -12,5 +12,5 @@ import os
 import sys
 
 if sys.platform.startswith("linux"):
-    # As tasks.xarm: MuJoCo picks its GL backend at import; EGL works headless with no extra packages.
+    # As irlbench.tasks.xarm: MuJoCo picks its GL backend at import; EGL works headless with no extra packages.
     os.environ.setdefault("MUJOCO_GL", "egl")

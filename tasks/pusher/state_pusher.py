@@ -26,15 +26,14 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
-
-from tasks.demos import Trajectory
-from tasks.errors import ShapeError
-from tasks.xarm.camera import Projector, cube_corners, geom_box_corners, local_box_corners
-from tasks.xarm.hand import HandScene, demo_steps, disc, draw_style, push_path, rounded, yaw_quat, z_quat
-from tasks.xarm.push import unstable_reason
-from tasks.xarm.render import ViewRenderer, ViewsEnv
-from tasks.xarm.scene import SceneStyle, hand_body_xml
-from tasks.xarm.task import MujocoTask, empty_frames, record_expert_demo
+from irlbench.tasks.demos import Trajectory
+from irlbench.tasks.errors import ShapeError
+from irlbench.tasks.xarm.camera import Projector, cube_corners, geom_box_corners, local_box_corners
+from irlbench.tasks.xarm.hand import HandScene, demo_steps, disc, draw_style, push_path, rounded, yaw_quat, z_quat
+from irlbench.tasks.xarm.push import unstable_reason
+from irlbench.tasks.xarm.render import ViewRenderer, ViewsEnv
+from irlbench.tasks.xarm.scene import SceneStyle, hand_body_xml
+from irlbench.tasks.xarm.task import MujocoTask, empty_frames, record_expert_demo
 
 GYM_ID = "irlbench/StatePusher-v0"
 EPISODE_STEPS = 100
@@ -268,7 +267,7 @@ class StatePusherEnv(ViewsEnv):
     | 1 | y motion of the servo target | -1 | 1 | 0.02 m |
 
     Out-of-range actions are clipped to [-1, 1]; a NaN or infinite action raises ``ValueError``,
-    and an action of the wrong shape raises ``tasks.errors.ShapeError``. The new target is
+    and an action of the wrong shape raises ``irlbench.tasks.errors.ShapeError``. The new target is
     clipped to x in [-0.28, 0.28], y in [0.3, 0.9]; the effector trails it by up to about 1 cm.
 
     ## Observation Space

@@ -2,10 +2,10 @@
 
 Modules: ``scene`` (the MJCF builder, one per task's objects), ``kinematics`` (IK for resets),
 ``camera`` (projection to normalised image boxes), ``render`` (offscreen views, and the envs'
-shared camera side :class:`~tasks.xarm.render.ViewsEnv`), ``hand`` (the robot-free human-hand
+shared camera side :class:`~irlbench.tasks.xarm.render.ViewsEnv`), ``hand`` (the robot-free human-hand
 scene and the demonstrators' scripted motion), ``task`` (the Task wrapper and the robot
 demonstrators' recording loop every MuJoCo task shares), ``reach``, ``push`` (also the contact
-tasks' shared :class:`~tasks.xarm.push.ArmTaskEnv`) and ``peg_in_box`` (env, expert,
+tasks' shared :class:`~irlbench.tasks.xarm.push.ArmTaskEnv`) and ``peg_in_box`` (env, expert,
 demonstrators, task each). Importing this package loads nothing heavy; the task modules import MuJoCo.
 """
 

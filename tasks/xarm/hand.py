@@ -18,10 +18,9 @@ from typing import Any
 
 import mujoco
 import numpy as np
-
-from tasks.xarm.camera import EFFECTOR_HALF_SIZE, Projector, geom_box_corners
-from tasks.xarm.render import ViewRenderer
-from tasks.xarm.scene import (
+from irlbench.tasks.xarm.camera import EFFECTOR_HALF_SIZE, Projector, geom_box_corners
+from irlbench.tasks.xarm.render import ViewRenderer
+from irlbench.tasks.xarm.scene import (
     GOAL_COLOURS,
     GOAL_SHAPES,
     GRIPPER_QUAT,
@@ -124,7 +123,7 @@ SKIN_TONES = ((0.96, 0.80, 0.69), (0.90, 0.72, 0.60), (0.80, 0.60, 0.46), (0.67,
               (0.52, 0.36, 0.25), (0.36, 0.24, 0.17))
 TABLE_TONES = ((0.55, 0.42, 0.30), (0.70, 0.58, 0.42), (0.40, 0.30, 0.22), (0.75, 0.75, 0.72),
                (0.45, 0.47, 0.50), (0.62, 0.50, 0.36))
-"""The palettes Reach's hand demos draw from (the same values as ``tasks.xarm.reach``)."""
+"""The palettes Reach's hand demos draw from (the same values as ``irlbench.tasks.xarm.reach``)."""
 OBJECT_COLOURS: dict[str, tuple[float, float, float]] = {
     "blue": (0.15, 0.35, 0.85),
     "teal": (0.1, 0.6, 0.6),

@@ -3,7 +3,7 @@
 This module holds the RL env (:class:`PegInBoxEnv`), the scripted expert (:class:`PegInBoxExpert`),
 the demonstrators (``hand``: a human-like hand placing one of four objects into the box in a
 robot-free scene with varied visuals; ``xarm``: the expert on the robot) and the task object
-(:class:`PegInBoxTask`). The arm machinery is Push's :class:`~tasks.xarm.push.ArmTaskEnv`.
+(:class:`PegInBoxTask`). The arm machinery is Push's :class:`~irlbench.tasks.xarm.push.ArmTaskEnv`.
 """
 
 from __future__ import annotations
@@ -16,12 +16,11 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium.wrappers import TimeLimit
-
-from tasks.demos import Trajectory
-from tasks.xarm.camera import geom_box_corners, local_box_corners
-from tasks.xarm.hand import HandScene, _segment, demo_steps, draw_style, rounded, yaw_quat, z_quat
-from tasks.xarm.push import ArmTaskEnv, record_robot_demo
-from tasks.xarm.reach import (
+from irlbench.tasks.demos import Trajectory
+from irlbench.tasks.xarm.camera import geom_box_corners, local_box_corners
+from irlbench.tasks.xarm.hand import HandScene, _segment, demo_steps, draw_style, rounded, yaw_quat, z_quat
+from irlbench.tasks.xarm.push import ArmTaskEnv, record_robot_demo
+from irlbench.tasks.xarm.reach import (
     ACTION_SCALE,
     RESET_STEPS,
     START_CENTRE,
@@ -30,7 +29,7 @@ from tasks.xarm.reach import (
     WORKSPACE_HIGH,
     WORKSPACE_LOW,
 )
-from tasks.xarm.scene import (
+from irlbench.tasks.xarm.scene import (
     BOX_BASE_Z,
     BOX_GOAL_OFFSET,
     BOX_INNER_HALF,
@@ -42,7 +41,7 @@ from tasks.xarm.scene import (
     PEG_HALF_HEIGHT,
     PEG_SHAPES,
 )
-from tasks.xarm.task import MujocoTask, empty_frames
+from irlbench.tasks.xarm.task import MujocoTask, empty_frames
 
 GYM_ID = "irlbench/XArmPegInBox-v0"
 EPISODE_STEPS = 50
@@ -133,7 +132,7 @@ class PegInBoxEnv(ArmTaskEnv):
     | 2 | z motion of the mocap target | -1 | 1 | 0.05 m |
 
     Out-of-range actions are clipped to [-1, 1]; a NaN or infinite action raises ``ValueError``,
-    and an action of the wrong shape raises ``tasks.errors.ShapeError``. Before scaling, an axis's
+    and an action of the wrong shape raises ``irlbench.tasks.errors.ShapeError``. Before scaling, an axis's
     motion is zeroed if it would move the target further out of x in [1.40, 1.70], y in
     [0.15, 0.45] or a tool-centre height in [0.6, 1.0]. The gripper orientation is fixed.
 

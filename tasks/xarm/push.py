@@ -6,7 +6,7 @@ visuals; ``xarm``: the expert on the robot) and the task object (:class:`PushTas
 the machinery Push and Peg in Box share: :class:`ArmTaskEnv` (the mocap-driven arm with contacts,
 action checks, workspace limits, instability handling, boxes and views) and
 :func:`record_robot_demo` (their robot demonstrator's episode, on the loop of
-:func:`tasks.xarm.task.record_expert_demo`).
+:func:`irlbench.tasks.xarm.task.record_expert_demo`).
 """
 
 from __future__ import annotations
@@ -20,13 +20,12 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
-
-from tasks.demos import Trajectory
-from tasks.errors import ShapeError
-from tasks.xarm.camera import Projector, geom_box_corners, local_box_corners
-from tasks.xarm.hand import HandScene, demo_steps, draw_style, push_path, rounded, yaw_quat, z_quat
-from tasks.xarm.kinematics import ArmIK
-from tasks.xarm.reach import (
+from irlbench.tasks.demos import Trajectory
+from irlbench.tasks.errors import ShapeError
+from irlbench.tasks.xarm.camera import Projector, geom_box_corners, local_box_corners
+from irlbench.tasks.xarm.hand import HandScene, demo_steps, draw_style, push_path, rounded, yaw_quat, z_quat
+from irlbench.tasks.xarm.kinematics import ArmIK
+from irlbench.tasks.xarm.reach import (
     ACTION_SCALE,
     GOAL_CENTRE,
     GOAL_RANGE,
@@ -39,8 +38,8 @@ from tasks.xarm.reach import (
     WORKSPACE_LOW,
     goal_distance,
 )
-from tasks.xarm.render import ViewRenderer, ViewsEnv
-from tasks.xarm.scene import (
+from irlbench.tasks.xarm.render import ViewRenderer, ViewsEnv
+from irlbench.tasks.xarm.scene import (
     CUBE_HALF,
     EE_QUAT,
     GRASP_OFFSET,
@@ -50,7 +49,7 @@ from tasks.xarm.scene import (
     SceneOptions,
     build_scene_xml,
 )
-from tasks.xarm.task import MujocoTask, empty_frames, record_expert_demo
+from irlbench.tasks.xarm.task import MujocoTask, empty_frames, record_expert_demo
 
 GYM_ID = "irlbench/XArmPush-v0"
 EPISODE_STEPS = 50
@@ -306,7 +305,7 @@ class PushEnv(ArmTaskEnv):
     | 1 | y motion of the mocap target | -1 | 1 | 0.05 m |
 
     Out-of-range actions are clipped to [-1, 1]; a NaN or infinite action raises ``ValueError``,
-    and an action of the wrong shape raises ``tasks.errors.ShapeError``. Before scaling, an axis's
+    and an action of the wrong shape raises ``irlbench.tasks.errors.ShapeError``. Before scaling, an axis's
     motion is zeroed if it would move the target further out of x in [1.40, 1.70], y in
     [0.15, 0.45] (as Reach). The height (z = 0.79603332) and the orientation are fixed.
 

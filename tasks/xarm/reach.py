@@ -16,14 +16,13 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
-
-from tasks.demos import Trajectory
-from tasks.errors import ShapeError
-from tasks.xarm.camera import Projector, geom_box_corners
-from tasks.xarm.hand import HandScene
-from tasks.xarm.kinematics import ArmIK
-from tasks.xarm.render import ViewRenderer, ViewsEnv
-from tasks.xarm.scene import (
+from irlbench.tasks.demos import Trajectory
+from irlbench.tasks.errors import ShapeError
+from irlbench.tasks.xarm.camera import Projector, geom_box_corners
+from irlbench.tasks.xarm.hand import HandScene
+from irlbench.tasks.xarm.kinematics import ArmIK
+from irlbench.tasks.xarm.render import ViewRenderer, ViewsEnv
+from irlbench.tasks.xarm.scene import (
     CONTROL_DT,
     EE_QUAT,
     GOAL_COLOURS,
@@ -34,7 +33,7 @@ from tasks.xarm.scene import (
     SceneStyle,
     build_scene_xml,
 )
-from tasks.xarm.task import MujocoTask, empty_frames, record_expert_demo
+from irlbench.tasks.xarm.task import MujocoTask, empty_frames, record_expert_demo
 
 GYM_ID = "irlbench/XArmReach-v0"
 EPISODE_STEPS = 50
@@ -104,7 +103,7 @@ class ReachEnv(ViewsEnv):
     | 1 | y motion of the mocap target | -1 | 1 | 0.05 m |
 
     Out-of-range actions are clipped to [-1, 1]; a NaN or infinite action raises ``ValueError``,
-    and an action of the wrong shape raises ``tasks.errors.ShapeError``. Before scaling, an axis's
+    and an action of the wrong shape raises ``irlbench.tasks.errors.ShapeError``. Before scaling, an axis's
     motion is zeroed if it would move the target further out of the workspace x in [1.40, 1.70],
     y in [0.15, 0.45] (a target already outside may move back in; the start x of about 1.21-1.36
     is below the x range, so at first only +x motion acts). The height is fixed (z = 0.79603332)

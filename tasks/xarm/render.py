@@ -17,8 +17,7 @@ from collections.abc import Sequence
 import gymnasium as gym
 import mujoco
 import numpy as np
-
-from tasks.xarm.camera import Projector
+from irlbench.tasks.xarm.camera import Projector
 
 _OFF_FLAGS = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
 

@@ -3,7 +3,7 @@
 xArm Reach, Push and Peg in Box and the state Pusher are each an env, a scripted expert and two
 demonstrators: ``hand`` (a scripted human-like hand in a robot-free scene) and a robot (``xarm`` or
 ``effector``: the expert, at a pace drawn per episode, on the env). :class:`MujocoTask` wires them
-into the :class:`~tasks.base.Task` contract; the robot demonstrators record with
+into the :class:`~irlbench.tasks.base.Task` contract; the robot demonstrators record with
 :func:`record_expert_demo`. What is task-specific (env, expert, the demonstrators' motions, paces,
 lengths and meta) stays in the task modules.
 """
@@ -16,9 +16,8 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import TimeLimit
-
-from tasks.base import Policy, Task, TaskSpec
-from tasks.demos import Trajectory
+from irlbench.tasks.base import Policy, Task, TaskSpec
+from irlbench.tasks.demos import Trajectory
 
 
 def empty_frames(steps: int, size: int) -> np.ndarray:
@@ -97,7 +96,7 @@ def record_expert_demo(
 class MujocoTask(Task):
     """A MuJoCo task: its env in a TimeLimit, its scripted expert, a ``hand`` and a robot demonstrator.
 
-    Subclasses set the :class:`~tasks.base.Task` attributes (``demonstrators`` is ``("hand", <robot>)``)
+    Subclasses set the :class:`~irlbench.tasks.base.Task` attributes (``demonstrators`` is ``("hand", <robot>)``)
     and the five below. The robot's demos all run on one unwrapped ``env_class()`` per task object.
     """
 

@@ -1,7 +1,7 @@
 """X-MAGICAL SweepToTop on pymunk 7 and gymnasium (spec §5; GraphIRL appendix C).
 
 A reimplementation of the ``SweepToTop`` task of X-MAGICAL (``x-magical`` 0.0.4, Zakka et al. 2021), checked
-against the original by ``python -m tasks.xmagical.agreement`` (results in ``reports/agreement/xmagical.md``).
+against the original by ``python -m irlbench.tasks.xmagical.agreement`` (results in ``reports/agreement/xmagical.md``).
 
 Modules:
 

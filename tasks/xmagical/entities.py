@@ -195,7 +195,7 @@ def debris_geometry(shape: str, size: float = DEBRIS_SIZE) -> DebrisGeometry:
         tips = tuple(np.array([outline[(2 * k - 1) % 10], outline[2 * k], outline[2 * k + 1]]) for k in range(5))
         return DebrisGeometry(shape, size, (pentagon, *tips), outline, 0.0)
     if shape not in _POLY_SIDES:
-        from tasks.errors import UnknownNameError
+        from irlbench.tasks.errors import UnknownNameError
 
         raise UnknownNameError("debris shape", shape, (*_POLY_SIDES, "circle", "star"))
     n = _POLY_SIDES[shape]

@@ -1,6 +1,6 @@
 """Demonstrators for SweepToTop: the scripted expert, and SAC experts loaded from plain weight files.
 
-Scripted (``scripted``): :class:`~tasks.xmagical.controller.Sweeper` reading the env's scene. For demos,
+Scripted (``scripted``): :class:`~irlbench.tasks.xmagical.controller.Sweeper` reading the env's scene. For demos,
 :func:`sample_params` draws a style per episode from the demo seed (speed, margins, aim offset, job order,
 action noise; for the gripper also the clearance its planned paths keep, its grip and how steeply it likes to
 take blocks), so that 1000 demos differ the way rollouts of the paper's five SAC experts do (appendix C.1)
@@ -30,9 +30,8 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
-
-from tasks.errors import ConfigError, CorruptFileError
-from tasks.xmagical.controller import Sweeper, SweepParams
+from irlbench.tasks.errors import ConfigError, CorruptFileError
+from irlbench.tasks.xmagical.controller import Sweeper, SweepParams
 
 EXPERTS_ENV = "IRLBENCH_XMAGICAL_EXPERTS"
 SAC_FORMAT = "irlbench-sac-actor-1"
@@ -70,7 +69,7 @@ def sample_params(embodiment: str, seed: int) -> SweepParams:
 
 
 class ScriptedExpert:
-    """The scripted expert as a :class:`tasks.base.Policy` (it reads the env's scene, not just ``obs``)."""
+    """The scripted expert as a :class:`irlbench.tasks.base.Policy` (it reads the env's scene, not just ``obs``)."""
 
     def __init__(self, embodiment: str, params: SweepParams | None = None):
         self.embodiment = embodiment

@@ -16,8 +16,7 @@ import math
 from dataclasses import dataclass, field
 
 import pymunk as pm
-
-from tasks.xmagical import entities as E
+from irlbench.tasks.xmagical import entities as E
 
 
 @dataclass

@@ -15,8 +15,7 @@ import math
 from functools import lru_cache
 
 import numpy as np
-
-from tasks.xmagical import entities as E
+from irlbench.tasks.xmagical import entities as E
 
 
 @lru_cache(maxsize=8)
@@ -39,11 +38,11 @@ def _background(size: int) -> np.ndarray:
 
 
 class Renderer:
-    """Draws a :class:`~tasks.xmagical.physics.SweepWorld` as an (size, size, 3) uint8 image."""
+    """Draws a :class:`~irlbench.tasks.xmagical.physics.SweepWorld` as an (size, size, 3) uint8 image."""
 
     def __init__(self, size: int):
         if not isinstance(size, (int, np.integer)) or size < 8:
-            from tasks.errors import ConfigError
+            from irlbench.tasks.errors import ConfigError
 
             raise ConfigError(f"image size must be an integer >= 8, got {size!r}")
         self.size = int(size)

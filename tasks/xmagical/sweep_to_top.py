@@ -13,12 +13,11 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import TimeLimit
-
-from tasks.base import Policy, Task, TaskSpec
-from tasks.demos import Trajectory
-from tasks.errors import ConfigError, IrlbenchError, ShapeError, UnknownNameError
-from tasks.xmagical import entities as E
-from tasks.xmagical.physics import Layout, SweepWorld
+from irlbench.tasks.base import Policy, Task, TaskSpec
+from irlbench.tasks.demos import Trajectory
+from irlbench.tasks.errors import ConfigError, IrlbenchError, ShapeError, UnknownNameError
+from irlbench.tasks.xmagical import entities as E
+from irlbench.tasks.xmagical.physics import Layout, SweepWorld
 
 VARIANTS = ("standard", "diverse")
 VIEWS = ("allocentric",)
@@ -163,7 +162,7 @@ class SweepToTopEnv(gym.Env):
         self.image_size = int(image_size)
         self._renderer = None
         if self.frame_views or render_mode:
-            from tasks.xmagical.render import Renderer
+            from irlbench.tasks.xmagical.render import Renderer
 
             self._renderer = Renderer(self.image_size)
         self.horizon = self.emb.horizon
@@ -321,7 +320,7 @@ class SweepToTopEnv(gym.Env):
         if self.world is None:
             raise gym.error.ResetNeeded("call reset() before rendering")
         if self._renderer is None:
-            from tasks.xmagical.render import Renderer
+            from irlbench.tasks.xmagical.render import Renderer
 
             self._renderer = Renderer(self.image_size)
         return self._renderer.render(self.world, self._colors)
@@ -335,7 +334,7 @@ class SweepToTopEnv(gym.Env):
 
     def scene(self):
         """The scripted controller's view of the current state (see ``controller.Scene``)."""
-        from tasks.xmagical.controller import Scene
+        from irlbench.tasks.xmagical.controller import Scene
 
         world = self.world
         b = world.robot.body
@@ -390,7 +389,7 @@ class SweepToTopTask(Task):
         return TimeLimit(env, max_episode_steps=env.horizon)
 
     def expert(self, spec: TaskSpec) -> Policy:
-        from tasks.xmagical.experts import ScriptedExpert
+        from irlbench.tasks.xmagical.experts import ScriptedExpert
 
         return ScriptedExpert(self.resolve(spec).embodiment)
 
@@ -398,7 +397,7 @@ class SweepToTopTask(Task):
                     image_size: int = 84) -> Trajectory:
         from dataclasses import asdict
 
-        from tasks.xmagical.experts import ScriptedExpert, load_sac_expert, sample_params
+        from irlbench.tasks.xmagical.experts import ScriptedExpert, load_sac_expert, sample_params
 
         spec = self.resolve(spec)
         demonstrator = self.check_demonstrator(demonstrator)

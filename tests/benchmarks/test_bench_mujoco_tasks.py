@@ -21,8 +21,7 @@ import time
 import mujoco
 import numpy as np
 import pytest
-
-from tasks import get_task
+from irlbench.tasks import get_task
 
 pytestmark = pytest.mark.benchmark
 

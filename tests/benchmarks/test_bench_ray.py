@@ -11,9 +11,8 @@ from __future__ import annotations
 import time
 
 import pytest
-
-from protocols.protocol import load_protocol
-from protocols.runner import RayExecutor, run_protocol
+from irlbench.protocols.protocol import load_protocol
+from irlbench.protocols.runner import RayExecutor, run_protocol
 
 pytestmark = pytest.mark.benchmark
 

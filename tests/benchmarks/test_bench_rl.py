@@ -9,12 +9,11 @@ from __future__ import annotations
 import statistics
 
 import pytest
-
-from methods.registry import get_learner
-from protocols.rl import train_sac
-from protocols.spec import RLConfig
-from tasks import get_task
-from tasks.demos import DemoRequest, collect_demos
+from irlbench.methods.registry import get_learner
+from irlbench.protocols.rl import train_sac
+from irlbench.protocols.spec import RLConfig
+from irlbench.tasks import get_task
+from irlbench.tasks.demos import DemoRequest, collect_demos
 
 pytestmark = pytest.mark.benchmark
 

@@ -23,21 +23,20 @@ import time
 import numpy as np
 import pytest
 import torch
-
-from methods.base import ObsBatch
-from methods.nets.encoders import build_encoder
-from methods.nets.frames import video_batch
-from methods.nets.tcc import tcc_loss
-from methods.registry import get_learner
-from protocols.rl import train_sac
-from protocols.spec import RLConfig
-from tasks import get_task
-from tasks.demos import DemoRequest, collect_demos
+from irlbench.methods.base import ObsBatch
+from irlbench.methods.nets.encoders import build_encoder
+from irlbench.methods.nets.frames import video_batch
+from irlbench.methods.nets.tcc import tcc_loss
+from irlbench.methods.registry import get_learner
+from irlbench.protocols.rl import train_sac
+from irlbench.protocols.spec import RLConfig
+from irlbench.tasks import get_task
+from irlbench.tasks.demos import DemoRequest, collect_demos
 
 pytestmark = pytest.mark.benchmark
 
 CPU_SIZE = 64
-"""The CPU profile's resolution (``reports.reward_check.PROFILES['small']``)."""
+"""The CPU profile's resolution (``irlbench.reports.reward_check.PROFILES['small']``)."""
 
 
 def _best_rate(fn, n_items: int, repeats: int = 3) -> float:

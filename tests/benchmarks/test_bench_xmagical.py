@@ -12,9 +12,8 @@ import time
 
 import numpy as np
 import pytest
-
-from tasks.xmagical.agreement import CREATE_HINT, ref_python, run_probe
-from tasks.xmagical.sweep_to_top import SweepToTopTask
+from irlbench.tasks.xmagical.agreement import CREATE_HINT, ref_python, run_probe
+from irlbench.tasks.xmagical.sweep_to_top import SweepToTopTask
 
 pytestmark = pytest.mark.benchmark
 

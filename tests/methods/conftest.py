@@ -13,9 +13,8 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
-
-from methods.graphirl import GraphIRLLearner, GraphIRLModel
-from tasks.demos import DemoSet, Trajectory
+from irlbench.methods.graphirl import GraphIRLLearner, GraphIRLModel
+from irlbench.tasks.demos import DemoSet, Trajectory
 
 EFFECTOR_HALF = 0.04
 GOAL_HALF = 0.08

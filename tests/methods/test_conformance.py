@@ -1,4 +1,4 @@
-"""The conformance kit (``methods.testing.check_learner``) over every built-in method, and the template.
+"""The conformance kit (``irlbench.methods.testing.check_learner``) over every built-in method, and the template.
 
 Also the shared tiny data of the vision-method tests: ``video_demos`` (synthetic reach episodes
 with 16-px frames on which progress is visible) and ``TINY`` (per-method overrides for fits of
@@ -13,12 +13,12 @@ import re
 
 import numpy as np
 import pytest
+from irlbench.methods.base import ObsBatch
+from irlbench.methods.registry import BUILTINS, get_learner, names
+from irlbench.methods.template import TemplateLearner
+from irlbench.methods.testing import ConformanceError, check_learner
+from irlbench.tasks.demos import DemoSet, Trajectory
 
-from methods.base import ObsBatch
-from methods.registry import BUILTINS, get_learner, names
-from methods.template import TemplateLearner
-from methods.testing import ConformanceError, check_learner
-from tasks.demos import DemoSet, Trajectory
 from tests.methods.conftest import make_reach_trajectory
 
 SIZE = 16

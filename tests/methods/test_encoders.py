@@ -6,8 +6,7 @@ import re
 
 import pytest
 import torch
-
-from methods.nets.encoders import (
+from irlbench.methods.nets.encoders import (
     ResNet18,
     SmallCNN,
     UNetDecoder,
@@ -15,7 +14,7 @@ from methods.nets.encoders import (
     init_encoder,
     load_pretrained,
 )
-from tasks.errors import ConfigError, UnknownNameError
+from irlbench.tasks.errors import ConfigError, UnknownNameError
 
 
 def n_params(module: torch.nn.Module) -> int:

@@ -8,12 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from methods import ObsBatch, get_learner, load_model
-from methods.env_reward import EnvRewardConfig, EnvRewardLearner, EnvRewardModel
-from methods.graphirl import GraphIRLModel
-from tasks.demos import DemoSet
-from tasks.errors import ConfigError, CorruptFileError, ShapeError
+from irlbench.methods import ObsBatch, get_learner, load_model
+from irlbench.methods.env_reward import EnvRewardConfig, EnvRewardLearner, EnvRewardModel
+from irlbench.tasks.demos import DemoSet
+from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError
 
 
 def test_registered_and_consumes_nothing() -> None:
@@ -60,4 +58,4 @@ def test_save_load_round_trip(tmp_path: Path) -> None:
 def test_loading_as_graphirl_names_both_methods(tmp_path: Path) -> None:
     EnvRewardModel(EnvRewardConfig()).save(tmp_path / "m")
     with pytest.raises(CorruptFileError, match="holds a 'env_reward' model, not 'graphirl'"):
-        GraphIRLModel.load(tmp_path / "m")
+        load_model(tmp_path / "m", method="graphirl")

@@ -9,11 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from scipy.stats import kendalltau
-
-from methods import ObsBatch, get_learner, load_model
-from methods.env_reward import EnvRewardModel
-from methods.graphirl import (
+from irlbench.methods import ObsBatch, get_learner, load_model
+from irlbench.methods.graphirl import (
     GraphIRLConfig,
     GraphIRLLearner,
     GraphIRLModel,
@@ -21,8 +18,9 @@ from methods.graphirl import (
     augment_boxes,
     box_features,
 )
-from tasks.demos import DemoSet
-from tasks.errors import ConfigError, CorruptFileError, ShapeError
+from irlbench.tasks.demos import DemoSet
+from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError
+from scipy.stats import kendalltau
 
 
 def tiny_fit(demos: DemoSet, base: dict, seed: int, **overrides) -> GraphIRLModel:
@@ -210,7 +208,7 @@ def test_goal_augment_changes_the_goal(train_demos: DemoSet, graphirl_overrides:
 def test_save_load_round_trip_gives_identical_rewards(fitted_graphirl: GraphIRLModel, heldout_demos: DemoSet,
                                                       tmp_path: Path) -> None:
     fitted_graphirl.save(tmp_path / "m")
-    for loaded in (GraphIRLModel.load(tmp_path / "m"), load_model(tmp_path / "m")):
+    for loaded in (load_model(tmp_path / "m", method="graphirl"), load_model(tmp_path / "m")):
         assert isinstance(loaded, GraphIRLModel)
         assert loaded.config == fitted_graphirl.config and loaded.meta == fitted_graphirl.meta
         assert loaded.meta["num_objects"] == 2 and loaded.meta["feature_dim"] == 6
@@ -222,14 +220,14 @@ def test_save_load_round_trip_gives_identical_rewards(fitted_graphirl: GraphIRLM
 def test_loading_as_another_method_names_both(fitted_graphirl: GraphIRLModel, tmp_path: Path) -> None:
     fitted_graphirl.save(tmp_path / "m")
     with pytest.raises(CorruptFileError, match="holds a 'graphirl' model, not 'env_reward'"):
-        EnvRewardModel.load(tmp_path / "m")
+        load_model(tmp_path / "m", method="env_reward")
 
 
 def test_truncated_weights_are_a_corrupt_file_error(fitted_graphirl: GraphIRLModel, tmp_path: Path) -> None:
     weights = fitted_graphirl.save(tmp_path / "m") / "weights.pt"
     weights.write_bytes(weights.read_bytes()[: weights.stat().st_size // 2])
     with pytest.raises(CorruptFileError, match=re.escape(f"{weights} cannot be loaded")):
-        GraphIRLModel.load(tmp_path / "m")
+        load_model(tmp_path / "m", method="graphirl")
 
 
 def test_missing_meta_is_a_corrupt_file_error() -> None:

@@ -6,8 +6,7 @@ import re
 
 import numpy as np
 import pytest
-
-from methods.nets.samplers import (
+from irlbench.methods.nets.samplers import (
     SAMPLERS,
     AllSampler,
     UniformSampler,
@@ -15,7 +14,7 @@ from methods.nets.samplers import (
     WindowSampler,
     make_sampler,
 )
-from tasks.errors import ConfigError, ShapeError, UnknownNameError
+from irlbench.tasks.errors import ConfigError, ShapeError, UnknownNameError
 
 
 def draws(sampler, length: int, seed: int, n: int = 5) -> list[np.ndarray]:

@@ -8,9 +8,8 @@ import re
 import numpy as np
 import pytest
 import torch
-
-from methods.nets.tcc import LOSS_TYPES, SIMILARITIES, scaled_similarity, tcc_loss
-from tasks.errors import ConfigError, ShapeError
+from irlbench.methods.nets.tcc import LOSS_TYPES, SIMILARITIES, scaled_similarity, tcc_loss
+from irlbench.tasks.errors import ConfigError, ShapeError
 
 
 def reference_tcc(embs: np.ndarray, idxs: np.ndarray, lens: np.ndarray, *, loss_type: str, similarity: str,

@@ -4,19 +4,19 @@ from __future__ import annotations
 
 import re
 
+import irlbench.methods.graphirl
+import irlbench.methods.nets.tcc
+import irlbench.methods.xirl
 import numpy as np
 import pytest
+from irlbench.methods import ObsBatch, get_learner
+from irlbench.methods.xirl import XIRLConfig, XIRLLearner, XIRLModel
+from irlbench.protocols.protocol import load_protocol
+from irlbench.protocols.runner import SerialExecutor, run_protocol
+from irlbench.protocols.spec import RunResult
+from irlbench.tasks.errors import ConfigError, ShapeError
 from scipy.stats import kendalltau
 
-import methods.graphirl
-import methods.nets.tcc
-import methods.xirl
-from methods import ObsBatch, get_learner
-from methods.xirl import XIRLConfig, XIRLLearner, XIRLModel
-from protocols.protocol import load_protocol
-from protocols.runner import SerialExecutor, run_protocol
-from protocols.spec import RunResult
-from tasks.errors import ConfigError, ShapeError
 from tests.methods.conftest import make_reach_demos
 from tests.methods.test_conformance import TINY, video_demos
 
@@ -38,7 +38,7 @@ def test_defaults_are_xirls_xmagical_config():
 def test_registered_consumes_frames_and_shares_the_one_tcc_loss():
     learner = get_learner("xirl")
     assert isinstance(learner, XIRLLearner) and learner.consumes == frozenset({"frames"})
-    assert methods.xirl.tcc_loss is methods.nets.tcc.tcc_loss is methods.graphirl.tcc_loss
+    assert irlbench.methods.xirl.tcc_loss is irlbench.methods.nets.tcc.tcc_loss is irlbench.methods.graphirl.tcc_loss
 
 
 def test_fit_calls_the_shared_tcc_loss_with_the_config(monkeypatch):
@@ -46,9 +46,9 @@ def test_fit_calls_the_shared_tcc_loss_with_the_config(monkeypatch):
 
     def spy(embs, idxs, lens, **kw):
         seen.append((tuple(embs.shape), kw))
-        return methods.nets.tcc.tcc_loss(embs, idxs, lens, **kw)
+        return irlbench.methods.nets.tcc.tcc_loss(embs, idxs, lens, **kw)
 
-    monkeypatch.setattr(methods.xirl, "tcc_loss", spy)
+    monkeypatch.setattr(irlbench.methods.xirl, "tcc_loss", spy)
     learner = XIRLLearner()
     learner.fit(video_demos(6), learner.make_config({**TINY["xirl"], "iterations": 2}))
     assert seen[0] == ((2, 8, 32), {"loss_type": "regression_mse", "similarity": "l2", "temperature": 1.0,

@@ -6,10 +6,9 @@ import json
 
 import numpy as np
 import pytest
-
-from protocols.experts import train_sac_expert
-from protocols.spec import RLConfig
-from tasks import get_task
+from irlbench.protocols.experts import train_sac_expert
+from irlbench.protocols.spec import RLConfig
+from irlbench.tasks import get_task
 
 pytest.importorskip("pymunk")
 
@@ -30,10 +29,9 @@ def test_trained_expert_round_trips_into_demos(tmp_path, monkeypatch):
 
 
 def test_saved_actor_acts_like_the_sac_agent(tmp_path):
+    from irlbench.protocols.experts import save_actor
+    from irlbench.tasks.xmagical.experts import SACExpert
     from stable_baselines3 import SAC
-
-    from protocols.experts import save_actor
-    from tasks.xmagical.experts import SACExpert
 
     task = get_task("xmagical/sweep-to-top")
     env = task.make_env(task.resolve("xmagical/sweep-to-top:gripper"))

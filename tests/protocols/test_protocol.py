@@ -6,10 +6,9 @@ import re
 from pathlib import Path
 
 import pytest
-
-from protocols.protocol import available, load_protocol
-from protocols.spec import RunSpec
-from tasks.errors import ConfigError, UnknownNameError
+from irlbench.protocols.protocol import available, load_protocol
+from irlbench.protocols.spec import RunSpec
+from irlbench.tasks.errors import ConfigError, UnknownNameError
 
 TOY = """
 name = "toy"
@@ -58,7 +57,7 @@ def test_expand_grid(tmp_path):
     env_runs, g_runs = runs[:2], runs[2:]
     assert all(r.demos is None for r in env_runs)
     assert g_runs[0].demos.n == 6 and g_runs[0].demos.demonstrator == "scripted"
-    assert g_runs[0].fit_key == g_runs[1].fit_key  # reward_seeds = "shared": RL seeds share one model
+    assert g_runs[0].fit.key == g_runs[1].fit.key  # reward_seeds = "shared": RL seeds share one model
     assert dict(g_runs[0].method_config) == {"iterations": 30, "embedding_size": 8, "num_frames": 8}
 
 
@@ -102,10 +101,9 @@ def test_demo_fractions_share_one_pool_and_take_nested_prefixes(tmp_path):
     text = TOY.replace('demonstrator = "scripted"', 'demonstrator = "scripted"\nfractions = [0.5, 1.0]')
     runs = [r for r in load_protocol(write(tmp_path, text)).expand("smoke") if r.method == "graphirl"]
     assert sorted({r.demos.n for r in runs}) == [3, 6] and {r.demos.pool for r in runs} == {6}
-    from protocols.runner import demo_requests, prepare_demos
-
-    assert len({q.recipe() for r in runs for q in demo_requests(r.demos)}) == 1  # one generated set
-    half, full = (prepare_demos(r.demos, tmp_path / "cache") for r in (runs[0], runs[-1]))
+    
+    assert len({q.recipe() for r in runs for q in r.demos.requests()}) == 1  # one generated set
+    half, full = (r.demos.load(tmp_path / "cache" / "demos") for r in (runs[0], runs[-1]))
     assert half.hashes() == full.hashes()[:3]
 
 
@@ -166,16 +164,15 @@ def test_builtin_protocol_smoke_demos_pass_every_methods_demo_checks(name, tmp_p
     fig13 version 1 asked TCN for 40-frame windows on scripted long-stick demos of 16 to 22 frames, so 6 of
     its 8 TCN fits failed at smoke; no test ran fig13, and the first fig13 smoke run found it.
     """
-    from methods.registry import get_learner
-    from protocols.runner import prepare_demos
-
+    from irlbench.methods.registry import get_learner
+    
     checked = set()
     for r in load_protocol(name).expand("smoke"):
-        if r.demos is None or r.fit_key in checked:
+        if r.demos is None or r.fit.key in checked:
             continue
-        checked.add(r.fit_key)
+        checked.add(r.fit.key)
         learner = get_learner(r.method)
-        demos = prepare_demos(r.demos, tmp_path / "cache")
+        demos = r.demos.load(tmp_path / "cache" / "demos")
         learner.check_demos(demos, learner.make_config(dict(r.method_config)))
     assert checked or name.startswith("env-reward")
 

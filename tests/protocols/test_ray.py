@@ -6,9 +6,8 @@ import json
 from pathlib import Path
 
 import pytest
-
-from protocols.protocol import load_protocol
-from protocols.runner import RayExecutor, SerialExecutor, run_protocol
+from irlbench.protocols.protocol import load_protocol
+from irlbench.protocols.runner import RayExecutor, SerialExecutor, run_protocol
 
 from .test_protocol import TOY, write
 

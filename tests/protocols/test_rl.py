@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from irlbench.methods.base import ObsBatch, RewardModel
+from irlbench.protocols.rl import LearnedRewardVecEnv, evaluate
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from methods.base import ObsBatch, RewardModel
-from protocols.rl import LearnedRewardVecEnv, evaluate
 from tests.toy_task import ToyExpert, ToyReachTask
 
 
@@ -84,8 +84,8 @@ def test_evaluate_keeps_the_secondary_measures_a_task_logs():
 
 
 def test_zero_action_reference_never_moves_and_uses_the_runs_evaluation_episodes():
-    from protocols.rl import ZeroActionPolicy, zero_action_evaluation
-    from protocols.spec import RLConfig
+    from irlbench.protocols.rl import ZeroActionPolicy, zero_action_evaluation
+    from irlbench.protocols.spec import RLConfig
 
     rl = RLConfig(total_steps=10, eval_every=10, eval_episodes=3, learning_starts=1)
     ref = zero_action_evaluation(make_env, rl, seed=0)
@@ -99,8 +99,8 @@ def test_zero_action_reference_never_moves_and_uses_the_runs_evaluation_episodes
 
 
 def test_adam_fused_reaches_sacs_actor_and_critic_optimizers():
-    from protocols.rl import train_sac
-    from protocols.spec import RLConfig
+    from irlbench.protocols.rl import train_sac
+    from irlbench.protocols.spec import RLConfig
 
     seen = {}
     for fused in (False, True):

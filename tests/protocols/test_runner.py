@@ -6,10 +6,9 @@ import json
 import shutil
 
 import pytest
-
-from protocols.protocol import load_protocol
-from protocols.runner import ProtocolMismatchError, SerialExecutor, run_protocol
-from protocols.spec import RunResult
+from irlbench.protocols.protocol import load_protocol
+from irlbench.protocols.runner import ProtocolMismatchError, SerialExecutor, run_protocol
+from irlbench.protocols.spec import RunResult
 
 from .test_protocol import TOY, write
 
@@ -76,7 +75,7 @@ def test_results_of_another_protocol_version_are_not_mixed(tmp_path):
 
 def test_a_failing_fit_is_reported_and_other_runs_finish(tmp_path, monkeypatch):
     proto = load_protocol(write(tmp_path, TOY.replace("seeds = 2", "seeds = 1")))
-    import methods.graphirl as g
+    import irlbench.methods.graphirl as g
 
     def broken(self, *a, **k):
         raise RuntimeError("boom")
@@ -89,8 +88,8 @@ def test_a_failing_fit_is_reported_and_other_runs_finish(tmp_path, monkeypatch):
 
 
 def test_select_runs_by_task_and_method(tmp_path):
-    from protocols.runner import select_runs
-    from tasks.errors import ConfigError
+    from irlbench.protocols.runner import select_runs
+    from irlbench.tasks.errors import ConfigError
 
     text = TOY.replace('tasks = ["toy/reach"]', 'tasks = ["toy/reach:point", "toy/reach:slow"]')
     proto = load_protocol(write(tmp_path, text))

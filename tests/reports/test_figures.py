@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-
-from reports.figures import curve_figure, demo_count_figure, embodiment_grid_figure
+from irlbench.reports.figures import curve_figure, demo_count_figure, embodiment_grid_figure
 
 
 def curves(tasks, methods=("graphirl", "xirl"), seeds=3, n_demos=(10,)) -> pd.DataFrame:
@@ -50,7 +49,7 @@ def test_demo_count_figure(tmp_path):
 
 def _titles(monkeypatch):
     """The panel titles of the next figure saved, in reading order (rows, then columns)."""
-    import reports.figures as figures
+    import irlbench.reports.figures as figures
 
     seen: list[list[str]] = []
     real = figures.save_figure
@@ -75,7 +74,7 @@ def test_panels_follow_the_protocols_task_order_not_the_alphabet(tmp_path, monke
 
 
 def test_legends_list_the_reference_first_then_the_methods_in_a_fixed_order(tmp_path, monkeypatch):
-    import reports.figures as figures
+    import irlbench.reports.figures as figures
 
     legends = []
     real = figures.save_figure

@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import shutil
 
+import irlbench.reports.offline as offline
 import pytest
+from irlbench.protocols.protocol import load_protocol
+from irlbench.protocols.runner import SerialExecutor, iter_results, run_protocol
+from irlbench.reports.report import make_report
+from irlbench.tasks.errors import ConfigError
 
-import reports.offline as offline
-from protocols.protocol import load_protocol
-from protocols.runner import SerialExecutor, iter_results, run_protocol
-from reports.report import make_report
-from tasks.errors import ConfigError
 from tests.protocols.test_protocol import TOY, write
 
 TWO_COUNTS = TOY.replace('demonstrator = "scripted"', 'demonstrator = "scripted"\nfractions = [0.5, 1.0]')
@@ -60,7 +60,7 @@ def test_rows_survive_a_cleared_model_cache_and_are_not_measured_again(ran, tmp_
 
 
 def test_only_the_models_a_report_uses_are_loaded(ran, tmp_path, monkeypatch):
-    import reports.report as report
+    import irlbench.reports.report as report
 
     proto, out, folder = _copy(ran, tmp_path)
     make_report(proto, "smoke", out)  # every row measured and stored

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import pandas as pd
 import pytest
-
-from reports.ordering import AT_FLOOR, check_ordering, ordering_markdown
-from reports.published import ORDERINGS
+from irlbench.reports.ordering import AT_FLOOR, check_ordering, ordering_markdown
+from irlbench.reports.published import ORDERINGS
 
 
 def _finals(values: dict[str, list[float]]) -> pd.DataFrame:

@@ -6,9 +6,8 @@ import json
 
 import pandas as pd
 import pytest
-
-from reports.regression import compare, read_baseline
-from tasks.errors import ConfigError, CorruptFileError
+from irlbench.reports.regression import compare, read_baseline
+from irlbench.tasks.errors import ConfigError, CorruptFileError
 
 
 def finals(values: dict[str, list[float]]) -> pd.DataFrame:

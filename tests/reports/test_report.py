@@ -6,10 +6,10 @@ import json
 
 import pandas as pd
 import pytest
+from irlbench.protocols.protocol import load_protocol
+from irlbench.protocols.runner import SerialExecutor, run_protocol
+from irlbench.reports.report import make_report
 
-from protocols.protocol import load_protocol
-from protocols.runner import SerialExecutor, run_protocol
-from reports.report import make_report
 from tests.protocols.test_protocol import TOY, write
 
 
@@ -48,8 +48,7 @@ def test_report_of_a_toy_protocol(tmp_path):
 
 def test_secondary_measures_count_only_the_runs_that_recorded_them():
     import numpy as np
-
-    from reports.report import secondary_markdown
+    from irlbench.reports.report import secondary_markdown
 
     rows = [{"task": "t", "method": m, "n_demos": 0, "seed": s, "success": 0.0,
              "success_15": np.nan if s == 0 else v, "final_distance": 0.3 - v / 10}
@@ -90,7 +89,7 @@ def test_a_report_over_two_tasks_checks_each_tasks_models_on_that_task(tmp_path)
 def test_compute_hours_count_each_fit_once_and_not_inside_the_runs():
     from types import SimpleNamespace as NS
 
-    from reports.report import compute_hours
+    from irlbench.reports.report import compute_hours
 
     def run(total, model, fit_key, fit_seconds=None):
         rm = {"fit_key": fit_key} | ({"fit_seconds": fit_seconds} if fit_seconds is not None else {})
@@ -107,7 +106,7 @@ def test_compute_hours_count_each_fit_once_and_not_inside_the_runs():
 def test_speed_summary_quotes_the_recorded_speeds_and_says_when_there_are_none():
     from types import SimpleNamespace as NS
 
-    from reports.report import speed_summary
+    from irlbench.reports.report import speed_summary
 
     old = [NS(timings={"total_s": 1.0}, reward_model={"fit_key": "a"})]
     assert "not recorded" in speed_summary(old)
@@ -121,7 +120,7 @@ def test_speed_summary_quotes_the_recorded_speeds_and_says_when_there_are_none()
 def test_notes_hours_scales_each_job_by_the_speed_it_recorded_and_counts_a_fit_once():
     from types import SimpleNamespace as NS
 
-    from reports.report import notes_hours, speed_summary
+    from irlbench.reports.report import notes_hours, speed_summary
 
     results = [NS(timings={"total_s": 3600.0 + 600, "model_s": 600.0, "speed_ref": 100.0},  # fitted its own model
                   reward_model={"fit_key": "a", "fit_seconds": 1800.0, "fit_speed_ref": 200.0}),
@@ -140,7 +139,7 @@ def test_notes_hours_scales_each_job_by_the_speed_it_recorded_and_counts_a_fit_o
 
 
 def test_read_calibration_none_when_absent_and_a_clear_error_when_malformed(tmp_path):
-    from protocols.speed import read_calibration
+    from irlbench.protocols.speed import read_calibration
 
     path = tmp_path / "speed.json"
     assert read_calibration(path) is None
@@ -153,7 +152,7 @@ def test_read_calibration_none_when_absent_and_a_clear_error_when_malformed(tmp_
 
 
 def test_the_committed_calibration_is_readable():
-    from protocols.speed import CALIBRATION_PATH, read_calibration
+    from irlbench.protocols.speed import CALIBRATION_PATH, read_calibration
 
     cal = read_calibration(CALIBRATION_PATH)
     assert cal is not None and cal["notes_reference_speed"] > 0 and len(cal["rounds"]) >= 3
@@ -161,8 +160,7 @@ def test_the_committed_calibration_is_readable():
 
 def test_sac_speed_and_calibrate_measure_positive_rates_and_leave_the_caller_alone():
     import torch
-
-    from protocols.speed import calibrate
+    from irlbench.protocols.speed import calibrate
 
     threads = torch.get_num_threads()
     torch.manual_seed(3)
@@ -177,8 +175,7 @@ def test_sac_speed_and_calibrate_measure_positive_rates_and_leave_the_caller_alo
 
 def test_reference_speed_leaves_the_callers_random_stream_and_threads_alone():
     import torch
-
-    from protocols.speed import reference_speed
+    from irlbench.protocols.speed import reference_speed
 
     threads = torch.get_num_threads()
     torch.manual_seed(3)

@@ -7,9 +7,7 @@ import re
 
 import numpy as np
 import pytest
-
-from irlbench.cli import main
-from reports.reward_check import (
+from irlbench.reports.reward_check import (
     PROFILES,
     CheckProfile,
     alignment_tau,
@@ -17,7 +15,9 @@ from reports.reward_check import (
     reward_check,
     reward_time_tau,
 )
-from tasks.errors import ConfigError, UnknownNameError
+from irlbench.tasks.errors import ConfigError, UnknownNameError
+
+from irlbench.cli import main
 from tests.toy_task import ToyReachTask
 
 TINY = CheckProfile("tiny", train_demos=6, heldout_demos=3, image_size=16, rollouts=2, fit={

@@ -1,8 +1,7 @@
 import numpy as np
-
-from methods.registry import get_learner
-from reports.reward_curves import embedding_spread, example_episodes, kendall_tau_on_demos
-from tasks.demos import DemoRequest, collect_demos
+from irlbench.methods.registry import get_learner
+from irlbench.reports.reward_curves import embedding_spread, example_episodes, kendall_tau_on_demos
+from irlbench.tasks.demos import DemoRequest, collect_demos
 
 
 def test_example_episodes_two_successes_and_one_failure():

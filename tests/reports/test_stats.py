@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
-
-from reports.stats import bootstrap_ci, iqm, stratified_bootstrap_ci, summarize
+from irlbench.reports.stats import bootstrap_ci, iqm, stratified_bootstrap_ci, summarize
 
 
 def test_iqm_is_mean_of_middle_half():

@@ -18,13 +18,12 @@ from typing import Any
 
 import numpy as np
 import pytest
-
-from tasks import get_task
-from tasks.demos import Trajectory
-from tasks.pusher.state_pusher import StatePusherEnv
-from tasks.xarm.peg_in_box import PegInBoxEnv
-from tasks.xarm.push import PushEnv
-from tasks.xarm.reach import ReachEnv
+from irlbench.tasks import get_task
+from irlbench.tasks.demos import Trajectory
+from irlbench.tasks.pusher.state_pusher import StatePusherEnv
+from irlbench.tasks.xarm.peg_in_box import PegInBoxEnv
+from irlbench.tasks.xarm.push import PushEnv
+from irlbench.tasks.xarm.reach import ReachEnv
 
 COMMON_INFO_KEYS = frozenset({"success", "is_success", "score", "env_reward", "distance", "boxes"})
 CONTACT_INFO_KEYS = frozenset({"success_05", "success_15", "unstable"})
@@ -141,7 +140,7 @@ DEMO_CASES = [pytest.param(c, d, id=f"{c}-{d}") for c in CASES for d in c.demons
 
 
 def check_info(case: Case, info: dict, frames: tuple[int, ...] | None = None) -> None:
-    """The info contract of ``tasks.base`` and the task's own keys, on one ``info`` (of a reset or a step)."""
+    """The info contract of ``irlbench.tasks.base`` and the task's own keys, on one ``info`` (of a reset or a step)."""
     assert case.info_keys | ({"frames"} if frames else set()) == set(info)
     assert type(info["success"]) is bool and info["is_success"] is info["success"]
     assert info["score"] == (1.0 if info["success"] else 0.0) and isinstance(info["score"], float)

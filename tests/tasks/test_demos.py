@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from tasks import ConfigError, CorruptFileError, ShapeError, TaskSpec, UnknownNameError, get_task
-from tasks.demos import DemoRequest, DemoSet, collect_demos, load_or_collect
+from irlbench.tasks import ConfigError, CorruptFileError, ShapeError, TaskSpec, UnknownNameError, get_task
+from irlbench.tasks.demos import DemoRequest, DemoSet, collect_demos, load_or_collect
 
 REQ = DemoRequest(spec="toy/reach", n=5, seed=3)
 

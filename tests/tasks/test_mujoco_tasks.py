@@ -15,12 +15,12 @@ import re
 import warnings
 
 import gymnasium as gym
+import irlbench.tasks
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from irlbench.tasks import ShapeError, UnknownNameError, get_task
 
-import tasks
-from tasks import ShapeError, UnknownNameError, get_task
 from tests.tasks.mujoco_cases import CASES, DEMO_CASES, UNSTABLE_CASES, Case, check_info, recorded_demos
 
 each_task = pytest.mark.parametrize("case", CASES, ids=str)
@@ -30,7 +30,7 @@ each_task = pytest.mark.parametrize("case", CASES, ids=str)
 
 @each_task
 def test_check_env_and_render_mode(case: Case):
-    tasks.register_gym_envs()
+    irlbench.tasks.register_gym_envs()
     # Through gym.make, so the env has a spec and check_env can try each render mode.
     env = gym.make(case.gym_id, render_mode="rgb_array", image_size=32).unwrapped
     with warnings.catch_warnings():
@@ -46,7 +46,7 @@ def test_check_env_and_render_mode(case: Case):
 
 @each_task
 def test_gym_registration_and_time_limit(case: Case):
-    tasks.register_gym_envs()
+    irlbench.tasks.register_gym_envs()
     task = get_task(case.spec)
     assert task.gym_id(task.resolve(case.spec)) == case.gym_id
     made = gym.make(case.gym_id)

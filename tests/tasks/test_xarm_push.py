@@ -9,11 +9,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import (also 
 
 import numpy as np
 import pytest
+from irlbench.tasks.xarm import push as P
+from irlbench.tasks.xarm.camera import camera_matrix
+from irlbench.tasks.xarm.hand import HandScene
+from irlbench.tasks.xarm.scene import TABLE_TOP_Z
 
-from tasks.xarm import push as P
-from tasks.xarm.camera import camera_matrix
-from tasks.xarm.hand import HandScene
-from tasks.xarm.scene import TABLE_TOP_Z
 from tests.tasks.mujoco_cases import env_fixture, recorded_demos, task_fixture
 
 SPEC = "xarm/push"

@@ -10,13 +10,13 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import (also 
 import mujoco
 import numpy as np
 import pytest
+from irlbench.tasks.demos import DemoRequest, Trajectory, collect_demos
+from irlbench.tasks.xarm import reach as R
+from irlbench.tasks.xarm.camera import camera_matrix
+from irlbench.tasks.xarm.hand import HandScene
+from irlbench.tasks.xarm.kinematics import ArmIK
+from irlbench.tasks.xarm.scene import GRASP_OFFSET, SceneOptions, SceneStyle, build_scene_xml
 
-from tasks.demos import DemoRequest, Trajectory, collect_demos
-from tasks.xarm import reach as R
-from tasks.xarm.camera import camera_matrix
-from tasks.xarm.hand import HandScene
-from tasks.xarm.kinematics import ArmIK
-from tasks.xarm.scene import GRASP_OFFSET, SceneOptions, SceneStyle, build_scene_xml
 from tests.tasks.mujoco_cases import env_fixture, recorded_demos, task_fixture
 
 SPEC = "xarm/reach"

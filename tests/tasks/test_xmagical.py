@@ -9,15 +9,14 @@ import subprocess
 import sys
 
 import gymnasium as gym
+import irlbench.tasks
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-
-import tasks
-from tasks.base import TaskSpec
-from tasks.errors import ConfigError, ShapeError, UnknownNameError
-from tasks.xmagical import entities as E
-from tasks.xmagical.sweep_to_top import InvalidActionError, SweepToTopEnv, SweepToTopTask, gym_id
+from irlbench.tasks.base import TaskSpec
+from irlbench.tasks.errors import ConfigError, ShapeError, UnknownNameError
+from irlbench.tasks.xmagical import entities as E
+from irlbench.tasks.xmagical.sweep_to_top import InvalidActionError, SweepToTopEnv, SweepToTopTask, gym_id
 
 EMBS = ("gripper", "shortstick", "mediumstick", "longstick")
 VARS = ("standard", "diverse")
@@ -27,11 +26,11 @@ ROW = [(-0.8, 0.2, 0.0), (0.16, 0.2, 0.0), (0.64, 0.2, 0.0)]
 
 @pytest.fixture(scope="module", autouse=True)
 def _registered():
-    tasks.register_gym_envs()
+    irlbench.tasks.register_gym_envs()
 
 
 def test_import_tasks_does_not_load_pymunk():
-    code = "import sys, tasks; tasks.get_task; print('pymunk' in sys.modules)"
+    code = "import sys, irlbench.tasks; irlbench.tasks.get_task; print('pymunk' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
 
@@ -256,7 +255,7 @@ def test_render_sizes_and_colours():
 
 
 def test_task_contract_and_horizon():
-    task = tasks.get_task("xmagical/sweep-to-top")
+    task = irlbench.tasks.get_task("xmagical/sweep-to-top")
     assert isinstance(task, SweepToTopTask)
     assert task.embodiments[0] == "gripper" and task.variants == ("standard", "diverse")
     assert task.objects == ("agent", "debris1", "debris2", "debris3") and task.full_demo_count == 1000
@@ -276,7 +275,7 @@ def test_task_contract_and_horizon():
 
 
 def test_state_only_demo_draws_nothing(monkeypatch):
-    from tasks.xmagical import render
+    from irlbench.tasks.xmagical import render
 
     def boom(*args, **kwargs):
         raise AssertionError("a state-only demo must not render")
@@ -314,8 +313,8 @@ def test_scripted_experts_do_the_task(emb):
 
 
 def test_gripper_expert_is_seeded_and_styles_differ():
-    from tasks.xmagical.controller import GripperSweeper, Sweeper
-    from tasks.xmagical.experts import sample_params
+    from irlbench.tasks.xmagical.controller import GripperSweeper, Sweeper
+    from irlbench.tasks.xmagical.experts import sample_params
 
     assert type(Sweeper("gripper")) is GripperSweeper and type(Sweeper("shortstick")) is Sweeper
     task = SweepToTopTask()
@@ -339,7 +338,7 @@ def test_gripper_expert_is_seeded_and_styles_differ():
 
 def test_sac_expert_loads_plain_weights(tmp_path, monkeypatch):
     torch = pytest.importorskip("torch")
-    from tasks.xmagical.experts import EXPERTS_ENV
+    from irlbench.tasks.xmagical.experts import EXPERTS_ENV
 
     task = SweepToTopTask()
     spec = task.resolve("xmagical/sweep-to-top:longstick")
