@@ -19,13 +19,31 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 from irlbench.tasks.demos import DemoSet, Trajectory
-from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError
+from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError, UnknownNameError
 
 INPUTS = ("frames", "boxes", "state")
 MODEL_FORMAT = 1
 
 LogFn = Callable[[int, Mapping[str, float]], None]
 """``log(step, {"fit/loss": value, ...})``: how ``fit`` reports its training curve."""
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named setting of a method: config values over the paper's defaults, and why they are what they are.
+
+    Presets say what a method *is* in a run (the paper's ResNet-18, or the CPU's small CNN); profiles only
+    scale its budgets (``RewardLearner.budget_fields``). Protocols choose a preset per method and profile;
+    reports print it.
+    """
+
+    name: str
+    values: Mapping[str, Any]
+    about: str
+    """One or two sentences: where the values come from (cite the paper or the measurement)."""
+
+
+PAPER = Preset("paper", {}, "the paper's settings: the config's defaults")
 
 
 @dataclass
@@ -150,6 +168,10 @@ class RewardLearner(ABC):
     """Which demo inputs the method reads: a subset of ``frames``, ``boxes``, ``state``."""
     config_cls: ClassVar[type]
     """A dataclass whose defaults are the paper's values."""
+    presets: ClassVar[Mapping[str, Preset]] = {"paper": PAPER}
+    """The method's named settings; ``paper`` (the config's defaults) always among them."""
+    budget_fields: ClassVar[frozenset[str]] = frozenset({"iterations", "log_every"})
+    """Config fields that are budgets: the only ones a protocol's profile may set (``fit`` tables)."""
     code_version: ClassVar[int] = 1
     """Bump when a change to the method changes the model a fit makes: its fits and runs get new keys, so no
     stale model is reused. Part of every ``FitSpec`` key (``irlbench.methods.fitting``)."""
@@ -169,6 +191,13 @@ class RewardLearner(ABC):
             if isinstance(v, list) and isinstance(getattr(base, k), tuple):
                 overrides[k] = tuple(v)
         return dataclasses.replace(base, **overrides)
+
+    @classmethod
+    def preset(cls, name: str) -> Preset:
+        """The preset called ``name``; an unknown name lists the method's presets."""
+        if name not in cls.presets:
+            raise UnknownNameError(f"preset of method {cls.name!r}", name, cls.presets)
+        return cls.presets[name]
 
     def check_demos(self, demos: DemoSet, config: Any = None) -> None:
         """Raise ShapeError, naming the fix, if ``demos`` cannot train this method with ``config``.

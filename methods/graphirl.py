@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from irlbench.methods.base import LogFn, ObsBatch, RewardLearner
+from irlbench.methods.base import PAPER, LogFn, ObsBatch, Preset, RewardLearner
 from irlbench.methods.nets.goal_reward import EmbeddingRewardModel
 from irlbench.methods.nets.samplers import SAMPLERS, make_sampler
 from irlbench.methods.nets.tcc import LOSS_TYPES, SIMILARITIES, tcc_loss
@@ -266,6 +266,12 @@ class GraphIRLLearner(RewardLearner):
     consumes = frozenset({"boxes"})
     config_cls = GraphIRLConfig
     model_cls = GraphIRLModel
+    presets = {
+        "paper": PAPER,
+        "short": Preset("short", {"num_frames": 30}, (
+            "30 frames per video per TCC step instead of the paper's 90, for smoke checks on short X-MAGICAL "
+            "demos (TCC's cost grows with the square of it); not a setting to report results with")),
+    }
 
     def check_demos(self, demos: DemoSet, config: GraphIRLConfig | None = None) -> None:
         super().check_demos(demos, config)

@@ -29,59 +29,43 @@ Deviations from the reference, on purpose:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from irlbench.methods.base import LogFn, RewardLearner
-from irlbench.methods.nets.encoders import FrameEmbeddingModel, UNetDecoder, check_vision_config, init_encoder
-from irlbench.methods.nets.frames import AUGMENTATIONS, demo_videos, video_batch
+from irlbench.methods.nets.encoders import (
+    VISION_BUDGETS,
+    VISION_PRESETS,
+    FrameEmbeddingModel,
+    UNetDecoder,
+    VisionConfig,
+    init_encoder,
+)
+from irlbench.methods.nets.frames import demo_videos, video_batch
 from irlbench.methods.nets.samplers import make_sampler
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ConfigError, ShapeError
 
 
 @dataclass(frozen=True)
-class LIFSConfig:
+class LIFSConfig(VisionConfig):
     """LIFS hyperparameters; defaults are XIRL's LIFS baseline config (spec §3.2)."""
 
-    encoder: str = "resnet18"
-    """Image encoder: ``resnet18`` (the paper's, §3.2) or ``small_cnn`` (CPU profiles)."""
-    pretrained_weights: str = ""
-    """Path of a local ResNet-18 state dict (the paper uses ImageNet weights); empty: random initialisation."""
-    embedding_size: int = 32
-    """Width E of the Linear head, the embedding (§3.2)."""
-    image_size: int = 112
-    """Side in pixels the frames are resized to (§2.1)."""
-    view: int = 0
-    """Which camera view of the demos the encoder reads (an index into the demos' views)."""
+    method: ClassVar[str] = "lifs"
+
     num_frames: int = 15
     """Frames per video, evenly spread by the variable_strided sampler (§3.2: the base default)."""
-    batch_size: int = 4
-    """Videos per step; the alignment loss needs at least 2 (§3.2)."""
-    learning_rate: float = 1e-5
-    """Adam learning rate (§3.2)."""
-    weight_decay: float = 1e-4
-    """Adam weight decay (§3.2)."""
     iterations: int = 8000
     """Optimizer steps (§3.2)."""
     temperature: float = 0.1
     """τ dividing the squared distances of the alignment loss (§3.2)."""
     reconstruction_weight: float = 1.0
     """Weight of the reconstruction MSE in the total loss (§3.2)."""
-    normalize_embeddings: bool = False
-    """L2-normalise the embedding; the reference does not."""
-    augmentations: tuple[str, ...] = AUGMENTATIONS
-    """Training augmentations, one draw per video (§2.4); empty: resize only."""
-    crop_scale: tuple[float, float] = (0.8, 1.0)
-    """Area range of the random resized crop (§2.4, §9 item 4)."""
-    goal_augment: bool = False
-    """Augment the frames the goal and scale are computed on, as newer XIRL does (§9 item 3)."""
-    log_every: int = 100
-    """Report ``fit/loss`` (and its two terms) through the log callback every this many steps."""
 
     def __post_init__(self) -> None:
-        check_vision_config(self, "lifs")
+        super().__post_init__()
         if self.batch_size < 2:
             raise ConfigError(f"lifs aligns frames across videos, so batch_size must be >= 2, got {self.batch_size}")
         if not self.temperature > 0:
@@ -141,6 +125,8 @@ class LIFSLearner(RewardLearner):
     name = "lifs"
     consumes = frozenset({"frames"})
     config_cls = LIFSConfig
+    presets = VISION_PRESETS
+    budget_fields = VISION_BUDGETS
     model_cls = LIFSModel
 
     def _fit(self, demos: DemoSet, config: LIFSConfig, rng: np.random.Generator, log: LogFn) -> LIFSModel:

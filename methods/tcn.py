@@ -28,12 +28,19 @@ Deviations from the reference, on purpose:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
 from irlbench.methods.base import LogFn, RewardLearner
-from irlbench.methods.nets.encoders import FrameEmbeddingModel, check_vision_config, init_encoder
-from irlbench.methods.nets.frames import AUGMENTATIONS, demo_videos, video_batch
+from irlbench.methods.nets.encoders import (
+    VISION_BUDGETS,
+    VISION_PRESETS,
+    FrameEmbeddingModel,
+    VisionConfig,
+    init_encoder,
+)
+from irlbench.methods.nets.frames import demo_videos, video_batch
 from irlbench.methods.nets.samplers import make_sampler
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ConfigError, ShapeError
@@ -43,27 +50,13 @@ MARGIN = 1.0
 
 
 @dataclass(frozen=True)
-class TCNConfig:
+class TCNConfig(VisionConfig):
     """TCN hyperparameters; defaults are XIRL's TCN baseline config (spec §3.1)."""
 
-    encoder: str = "resnet18"
-    """Image encoder: ``resnet18`` (the paper's, §2.1) or ``small_cnn`` (CPU profiles)."""
-    pretrained_weights: str = ""
-    """Path of a local ResNet-18 state dict (the paper uses ImageNet weights); empty: random initialisation."""
-    embedding_size: int = 32
-    """Width E of the Linear head, the embedding (§3.1: the base value, not overridden)."""
-    image_size: int = 112
-    """Side in pixels the frames are resized to (§2.1)."""
-    view: int = 0
-    """Which camera view of the demos the encoder reads (an index into the demos' views)."""
+    method: ClassVar[str] = "tcn"
+
     num_frames: int = 40
     """Length of the window of consecutive frames sampled from each video (§3.1)."""
-    batch_size: int = 4
-    """Videos per step (§3.1)."""
-    learning_rate: float = 1e-5
-    """Adam learning rate (§3.1)."""
-    weight_decay: float = 1e-4
-    """Adam weight decay (§3.1)."""
     iterations: int = 4000
     """Optimizer steps (§3.1)."""
     temperature: float = 0.1
@@ -74,19 +67,9 @@ class TCNConfig:
     """Negatives lie more than this many frames from the anchor (§3.1)."""
     num_pairs: int = 2
     """Positives, and negatives, per anchor frame (§3.1)."""
-    normalize_embeddings: bool = False
-    """L2-normalise the embedding; the reference does not."""
-    augmentations: tuple[str, ...] = AUGMENTATIONS
-    """Training augmentations, one draw per video (§2.4); empty: resize only."""
-    crop_scale: tuple[float, float] = (0.8, 1.0)
-    """Area range of the random resized crop (§2.4, §9 item 4)."""
-    goal_augment: bool = False
-    """Augment the frames the goal and scale are computed on, as newer XIRL does (§9 item 3)."""
-    log_every: int = 100
-    """Report ``fit/loss`` through the log callback every this many steps."""
 
     def __post_init__(self) -> None:
-        check_vision_config(self, "tcn")
+        super().__post_init__()
         for name in ("pos_radius", "num_pairs"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"tcn {name} must be >= 1, got {getattr(self, name)}")
@@ -178,6 +161,8 @@ class TCNLearner(RewardLearner):
     name = "tcn"
     consumes = frozenset({"frames"})
     config_cls = TCNConfig
+    presets = VISION_PRESETS
+    budget_fields = VISION_BUDGETS
     model_cls = TCNModel
 
     def check_demos(self, demos: DemoSet, config: TCNConfig | None = None) -> None:

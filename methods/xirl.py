@@ -33,12 +33,19 @@ Deviations from the reference, on purpose:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
 from irlbench.methods.base import LogFn, RewardLearner
-from irlbench.methods.nets.encoders import FrameEmbeddingModel, check_vision_config, init_encoder
-from irlbench.methods.nets.frames import AUGMENTATIONS, demo_videos, video_batch
+from irlbench.methods.nets.encoders import (
+    VISION_BUDGETS,
+    VISION_PRESETS,
+    FrameEmbeddingModel,
+    VisionConfig,
+    init_encoder,
+)
+from irlbench.methods.nets.frames import demo_videos, video_batch
 from irlbench.methods.nets.samplers import SAMPLERS, make_sampler
 from irlbench.methods.nets.tcc import LOSS_TYPES, SIMILARITIES, tcc_loss
 from irlbench.tasks.demos import DemoSet
@@ -46,27 +53,13 @@ from irlbench.tasks.errors import ConfigError
 
 
 @dataclass(frozen=True)
-class XIRLConfig:
+class XIRLConfig(VisionConfig):
     """XIRL hyperparameters; defaults are XIRL's X-MAGICAL pretraining config (spec §2.1–2.4)."""
 
-    encoder: str = "resnet18"
-    """Image encoder: ``resnet18`` (the paper's, §2.1) or ``small_cnn`` (CPU profiles)."""
-    pretrained_weights: str = ""
-    """Path of a local ResNet-18 state dict (the paper uses ImageNet weights); empty: random initialisation."""
-    embedding_size: int = 32
-    """Width E of the Linear head, the embedding (§2.1)."""
-    image_size: int = 112
-    """Side in pixels the frames are resized to (§2.1)."""
-    view: int = 0
-    """Which camera view of the demos the encoder reads (an index into the demos' views)."""
+    method: ClassVar[str] = "xirl"
+
     num_frames: int = 40
     """Frames sampled per video for each TCC step (§2.2 table)."""
-    batch_size: int = 4
-    """Videos per TCC step; TCC compares every ordered pair, so at least 2 (§2.2 table)."""
-    learning_rate: float = 1e-5
-    """Adam learning rate (§2.2 table)."""
-    weight_decay: float = 1e-4
-    """Adam weight decay (§2.2 table)."""
     iterations: int = 4000
     """Optimizer steps (§2.2 table)."""
     temperature: float = 1.0
@@ -75,21 +68,11 @@ class XIRLConfig:
     """TCC loss variant: regression_mse, regression_mse_var, regression_huber or classification (§2.2)."""
     similarity: str = "l2"
     """TCC similarity: l2 or cosine (§2.2)."""
-    normalize_embeddings: bool = False
-    """L2-normalise the embedding (then TCC does not divide similarities by E); off for X-MAGICAL (§2.1)."""
     frame_sampler: str = "uniform"
     """How training frames are picked from each video: uniform, window or variable_strided (§2.3)."""
-    augmentations: tuple[str, ...] = AUGMENTATIONS
-    """Training augmentations, one draw per video (§2.4); empty: resize only."""
-    crop_scale: tuple[float, float] = (0.8, 1.0)
-    """Area range of the random resized crop: (0.8, 1) in XIRL, (0.6, 1) in GraphIRL's copy (§9 item 4)."""
-    goal_augment: bool = False
-    """Augment the frames the goal and scale are computed on, as newer XIRL does (§9 item 3)."""
-    log_every: int = 100
-    """Report ``fit/loss`` through the log callback every this many steps."""
 
     def __post_init__(self) -> None:
-        check_vision_config(self, "xirl")
+        super().__post_init__()
         if self.loss not in LOSS_TYPES:
             raise ConfigError(f"unknown xirl loss {self.loss!r}; known: {', '.join(LOSS_TYPES)}")
         if self.similarity not in SIMILARITIES:
@@ -116,6 +99,8 @@ class XIRLLearner(RewardLearner):
     name = "xirl"
     consumes = frozenset({"frames"})
     config_cls = XIRLConfig
+    presets = VISION_PRESETS
+    budget_fields = VISION_BUDGETS
     model_cls = XIRLModel
 
     def _fit(self, demos: DemoSet, config: XIRLConfig, rng: np.random.Generator, log: LogFn) -> XIRLModel:

@@ -22,6 +22,9 @@ DEMO_SOURCES = ("same", "other-embodiments")
 """Where a run's demos come from. ``same``: the RL task spec itself; ``other-embodiments``: every
 embodiment of the task but the RL one (the cross-embodiment protocols, spec §5.6)."""
 REWARD_SEEDS = ("shared", "per_seed")
+MEASURE_BUDGETS = {"heldout_demos": 16, "rollouts": 8}
+"""The measurement stages' budgets a profile may set (``[profiles.<p>.measure]``), with their defaults:
+held-out demos the offline reward check scores, and expert / failed rollouts of the reward check."""
 METRICS = ("success", "score")
 """What a report plots: ``success`` (latched, xArm and Pusher) or ``score`` (X-MAGICAL's debris fraction)."""
 FIGURES = ("curves", "embodiment_grid", "demo_count")
@@ -39,7 +42,11 @@ class Profile:
     demos: int | str
     rl: RLConfig
     fit: dict[str, dict[str, Any]] = field(default_factory=dict)
-    """Per-method config overrides that are budgets (iterations, image size)."""
+    """Per-method budgets (``RewardLearner.budget_fields``: iterations, and the image size of vision methods)."""
+    presets: dict[str, str] = field(default_factory=dict)
+    """Per-method preset at this profile, over the protocol's ``presets`` (e.g. the CPU's small CNN at smoke)."""
+    measure: dict[str, int] = field(default_factory=dict)
+    """Budgets of the measurement stages (``MEASURE_BUDGETS``), e.g. how many held-out demos a check uses."""
     task_rl: dict[str, RLConfig] = field(default_factory=dict)
     """Per-task RL budgets (the paper trains each task for its own number of steps)."""
     image_size: int = 0
@@ -67,7 +74,9 @@ class Protocol:
     demo_fractions: tuple[float, ...] = (1.0,)
     """Demo-count ablation: fractions of the profile's demo count, each a separate grid cell."""
     method_config: dict[str, dict[str, Any]] = field(default_factory=dict)
-    """Per-method config that is part of the protocol's meaning (all profiles)."""
+    """Per-method config that is part of the protocol's meaning (all profiles), over the preset's values."""
+    presets: dict[str, str] = field(default_factory=dict)
+    """Per-method preset at every profile (default ``paper``); a profile's ``presets`` table overrides it."""
     metric: str = "success"
     figure: str = "curves"
     published: str = ""
@@ -78,13 +87,20 @@ class Protocol:
             raise UnknownNameError(f"profile of protocol {self.name!r}", name, self.profiles)
         return self.profiles[name]
 
+    def preset_of(self, method: str, profile: str) -> str:
+        """The name of the preset ``method`` runs with at ``profile``."""
+        return self.profile(profile).presets.get(method) or self.presets.get(method) or "paper"
+
     def fingerprint(self) -> str:
         """Hash of the protocol's meaning (not its budgets): results of two versions must not mix."""
-        return content_hash({"name": self.name, "version": self.version, "tasks": self.tasks,
-                             "methods": self.methods, "demonstrator": self.demonstrator,
-                             "source": self.demo_source, "views": self.demo_views, "seed": self.demo_seed,
-                             "reward_seeds": self.reward_seeds, "variant": self.demo_variant,
-                             "fractions": self.demo_fractions, "method_config": self.method_config})
+        d = {"name": self.name, "version": self.version, "tasks": self.tasks,
+             "methods": self.methods, "demonstrator": self.demonstrator,
+             "source": self.demo_source, "views": self.demo_views, "seed": self.demo_seed,
+             "reward_seeds": self.reward_seeds, "variant": self.demo_variant,
+             "fractions": self.demo_fractions, "method_config": self.method_config}
+        if self.presets:  # added later: protocols without presets keep their fingerprints
+            d["presets"] = self.presets
+        return content_hash(d)
 
     def demo_specs(self, task, spec: TaskSpec) -> tuple[str, ...]:
         """The task specs a run on ``spec`` learns its reward from."""
@@ -111,7 +127,20 @@ class Protocol:
             rl = prof.task_rl.get(task_name, prof.rl)
             for method in self.methods:
                 learner = get_learner(method)
-                overrides = {**self.method_config.get(method, {}), **prof.fit.get(method, {})}
+                preset = self.preset_of(method, profile)
+                try:
+                    values = learner.preset(preset).values
+                except UnknownNameError as e:
+                    raise ConfigError(f"{self.path}: presets.{method} (profile {profile}): {e}") from e
+                not_budgets = sorted(set(prof.fit.get(method, {})) - learner.budget_fields)
+                if not_budgets:
+                    raise ConfigError(
+                        f"{self.path}: profiles.{profile}.fit.{method} sets {', '.join(not_budgets)}, which "
+                        f"{'is not a budget' if len(not_budgets) == 1 else 'are not budgets'} of {method} (budgets: "
+                        f"{', '.join(sorted(learner.budget_fields))}); a profile scales budgets only: choose a "
+                        f"preset ({', '.join(learner.presets)}) in [profiles.{profile}.presets], or set it for "
+                        f"every profile in [method_config.{method}]")
+                overrides = {**values, **self.method_config.get(method, {}), **prof.fit.get(method, {})}
                 try:
                     learner.make_config(overrides)
                 except ConfigError as e:
@@ -135,7 +164,7 @@ class Protocol:
                         runs.append(RunSpec(
                             protocol=self.name, task=str(spec), method=method, seed=seed, rl=rl, demos=demos,
                             method_config=tuple(sorted(overrides.items())), method_code=learner.code_version,
-                            fit_seed=0 if self.reward_seeds == "shared" else seed, profile=profile))
+                            fit_seed=0 if self.reward_seeds == "shared" else seed, profile=profile, preset=preset))
         return runs
 
 
@@ -207,8 +236,13 @@ def _read_profile(name: str, r: _Reader) -> Profile:
     task_rl = {task: _read_rl(task_rl_r.sub(task, required=True), base=rl) for task in task_rl_r.table}
     task_rl_r.done()
     fit = _tables(r, "fit")
+    presets = _names(r, "presets")
+    m = r.sub("measure")
+    measure = {k: m.get(k, int, v, positive=True) for k, v in MEASURE_BUDGETS.items()}
+    m.done()
     r.done()
-    return Profile(name=name, seeds=seeds, demos=demos, rl=rl, fit=fit, task_rl=task_rl, image_size=image_size)
+    return Profile(name=name, seeds=seeds, demos=demos, rl=rl, fit=fit, task_rl=task_rl, image_size=image_size,
+                   presets=presets, measure=measure)
 
 
 def _read_rl(r: _Reader, base: RLConfig | None = None) -> RLConfig:
@@ -234,11 +268,16 @@ def _tables(r: _Reader, key: str) -> dict[str, dict[str, Any]]:
     return tables
 
 
+def _names(r: _Reader, key: str) -> dict[str, str]:
+    table = r.get(key, dict, {})
+    for method, value in table.items():
+        if not isinstance(value, str):
+            raise ConfigError(f"{r._where(key + '.' + method)} must be a preset name (a string), got {value!r}")
+    return dict(table)
+
+
 def load_protocol(name_or_path: str | Path) -> Protocol:
     """Load and validate a protocol by name (``quickstart``) or by path to a ``.toml`` file."""
-    from irlbench.methods.registry import names as method_names
-    from irlbench.tasks import registry as task_registry
-
     p = Path(name_or_path)
     if p.suffix != ".toml":
         if str(name_or_path) not in available():
@@ -250,7 +289,16 @@ def load_protocol(name_or_path: str | Path) -> Protocol:
         raise ConfigError(f"protocol file {p} does not exist") from e
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{p}: not valid TOML ({e})") from e
-    path = str(p)
+    return parse_protocol(doc, str(p))
+
+
+def parse_protocol(doc: dict[str, Any], path: str) -> Protocol:
+    """Validate a protocol given as the table a TOML file would hold (a protocol built in memory, e.g. by
+    ``irlbench reward-check``); ``path`` names it in error messages. Every check of ``load_protocol`` applies.
+    """
+    from irlbench.methods.registry import names as method_names
+    from irlbench.tasks import registry as task_registry
+
     r = _Reader(path, doc)
     name = r.get("name", str)
     version = r.get("version", int, positive=True)
@@ -285,6 +333,7 @@ def load_protocol(name_or_path: str | Path) -> Protocol:
     for m in method_config:
         if m not in methods:
             raise ConfigError(f"{r._where('method_config.' + m)}: {m!r} is not one of this protocol's methods")
+    presets = _names(r, "presets")
     prof_table = r.sub("profiles", required=True)
     profiles = {}
     for pname in prof_table.table:
@@ -298,8 +347,13 @@ def load_protocol(name_or_path: str | Path) -> Protocol:
                      demonstrator=demonstrator, demo_source=source, demo_views=views, demo_image_size=image_size,
                      demo_seed=demo_seed, reward_seeds=reward_seeds, profiles=profiles, path=path,
                      deviations=deviations, demo_variant=demo_variant, demo_fractions=tuple(fractions),
-                     method_config=method_config, metric=metric, figure=figure, published=published)
+                     method_config=method_config, metric=metric, figure=figure, published=published,
+                     presets=presets)
     for pname, prof in profiles.items():
+        for m in {**presets, **prof.presets}:
+            if m not in methods:
+                raise ConfigError(f"{path}: field 'presets' / 'profiles.{pname}.presets' names method {m!r}, "
+                                  f"which is not one of this protocol's methods ({', '.join(methods)})")
         for task in prof.task_rl:
             if task not in tasks:
                 raise ConfigError(f"{path}: field 'profiles.{pname}.task_rl.{task}': not one of the protocol's tasks "

@@ -8,11 +8,13 @@ import os
 import platform
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from irlbench.methods.fitting import FitSpec
 from irlbench.tasks.demos import DemoSelection, content_hash
 from irlbench.tasks.errors import CorruptFileError
+
+if TYPE_CHECKING:
+    from irlbench.methods.fitting import FitSpec
 
 __all__ = ["DemoSelection", "FitSpec", "RLConfig", "RunResult", "RunSpec", "content_hash", "versions"]
 
@@ -105,6 +107,8 @@ class RunSpec:
     @property
     def fit(self) -> FitSpec:
         """The reward fit this run uses, shared by runs that differ only in RL."""
+        from irlbench.methods.fitting import FitSpec  # here: reading records must not import torch
+
         return FitSpec(method=self.method, config=self.method_config, demos=self.demos, fit_seed=self.fit_seed,
                        code_version=self.method_code, preset=self.preset)
 

@@ -17,14 +17,16 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-from irlbench.methods.base import ObsBatch
+from irlbench.methods.base import ObsBatch, Preset
 from irlbench.methods.nets.frames import (
+    AUGMENTATIONS,
     apply_augmentation,
     check_augmentations,
     check_frames,
@@ -344,6 +346,61 @@ class FrameEmbeddingModel(EmbeddingRewardModel):
             raise ConfigError("cannot set a goal embedding from zero demos")
         goal, self.scale = goal_and_scale(torch.stack(first), torch.stack(last))
         self.goal = goal.to(self.device)
+
+
+@dataclass(frozen=True)
+class VisionConfig:
+    """The fields every vision method's config shares (XIRL, TCN, LIFS), with the reference's values.
+
+    Subclasses add their own fields and declare ``num_frames``, ``iterations`` and ``temperature`` with
+    their own defaults; ``method`` names the method in error messages.
+    """
+
+    method: ClassVar[str] = "vision"
+
+    encoder: str = "resnet18"
+    """Image encoder: ``resnet18`` (the paper's, §2.1) or ``small_cnn`` (the ``cpu`` preset)."""
+    pretrained_weights: str = ""
+    """Path of a local ResNet-18 state dict (the paper uses ImageNet weights); empty: random initialisation."""
+    embedding_size: int = 32
+    """Width E of the Linear head, the embedding (§2.1; TCN §3.1 and LIFS §3.2 keep the base value)."""
+    image_size: int = 112
+    """Side in pixels the frames are resized to (§2.1)."""
+    view: int = 0
+    """Which camera view of the demos the encoder reads (an index into the demos' views)."""
+    batch_size: int = 4
+    """Videos per step (§2.2 table, §3.1, §3.2)."""
+    learning_rate: float = 1e-5
+    """Adam learning rate (§2.2 table, §3.1, §3.2)."""
+    weight_decay: float = 1e-4
+    """Adam weight decay (§2.2 table, §3.1, §3.2)."""
+    normalize_embeddings: bool = False
+    """L2-normalise the embedding; off in the reference for X-MAGICAL (§2.1)."""
+    augmentations: tuple[str, ...] = AUGMENTATIONS
+    """Training augmentations, one draw per video (§2.4); empty: resize only."""
+    crop_scale: tuple[float, float] = (0.8, 1.0)
+    """Area range of the random resized crop: (0.8, 1) in XIRL, (0.6, 1) in GraphIRL's copy (§9 item 4)."""
+    goal_augment: bool = False
+    """Augment the frames the goal and scale are computed on, as newer XIRL does (§9 item 3)."""
+    log_every: int = 100
+    """Report ``fit/loss`` through the log callback every this many steps."""
+
+    def __post_init__(self) -> None:
+        check_vision_config(self, self.method)
+
+
+CPU_PRESET = Preset("cpu", {"encoder": "small_cnn", "learning_rate": 3e-4, "weight_decay": 0.0}, (
+    "the small CNN from scratch at lr 3e-4 without weight decay, for CPU budgets: from scratch the paper's 1e-5 "
+    "learns nothing in a CPU budget; 1e-3 converged in some seeds and stalled in others, 3e-4 was the steadier "
+    "(measured on xArm Reach, issue 3); with the raised rate, Adam's L2 term at the paper's 1e-4 outweighs the "
+    "losses' small gradients at initialisation"))
+PAPER_PRESET = Preset("paper", {}, (
+    "the reference's settings (ResNet-18, lr 1e-5, weight decay 1e-4), randomly initialised: no ImageNet "
+    "weights are downloaded here (a local file can be given as pretrained_weights)"))
+VISION_PRESETS = {"paper": PAPER_PRESET, "cpu": CPU_PRESET}
+"""The presets of every vision method."""
+VISION_BUDGETS = frozenset({"iterations", "log_every", "image_size"})
+"""A vision method's budgets: optimizer steps, logging, and the resolution (cost grows with its square)."""
 
 
 def check_vision_config(config: Any, method: str) -> None:

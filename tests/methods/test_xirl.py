@@ -130,12 +130,14 @@ eval_episodes = 2
 learning_starts = 100
 batch_size = 32
 net_arch = [16, 16]
-[profiles.smoke.fit.xirl]
-encoder = "small_cnn"
-image_size = 16
-iterations = 5
+[profiles.smoke.presets]
+xirl = "cpu"
+[method_config.xirl]
 num_frames = 6
 batch_size = 2
+[profiles.smoke.fit.xirl]
+image_size = 16
+iterations = 5
 """
 
 

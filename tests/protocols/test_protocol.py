@@ -27,10 +27,11 @@ eval_episodes = 2
 learning_starts = 100
 batch_size = 32
 net_arch = [16, 16]
-[profiles.smoke.fit.graphirl]
-iterations = 30
+[method_config.graphirl]
 embedding_size = 8
 num_frames = 8
+[profiles.smoke.fit.graphirl]
+iterations = 30
 """
 
 
@@ -61,6 +62,31 @@ def test_expand_grid(tmp_path):
     assert dict(g_runs[0].method_config) == {"iterations": 30, "embedding_size": 8, "num_frames": 8}
 
 
+def test_presets_resolve_into_the_config_and_label_the_run(tmp_path):
+    """A preset's values land in the run's config (and so in its id); its name is a label, like the profile."""
+    text = TOY.replace("[profiles.smoke.fit.graphirl]", "[profiles.smoke.presets]\ngraphirl = 'short'\n"
+                       "[profiles.smoke.fit.graphirl]").replace("num_frames = 8\n", "")
+    proto = load_protocol(write(tmp_path, text))
+    g = proto.expand("smoke")[2]
+    assert g.preset == "short" and proto.preset_of("graphirl", "smoke") == "short"
+    assert dict(g.method_config)["num_frames"] == 30  # GraphIRL's `short` preset
+    assert g.fit.preset == "short" and g.fit.key == g.fit.key
+    plain = load_protocol(write(tmp_path, TOY.replace("num_frames = 8", "num_frames = 30"))).expand("smoke")[2]
+    assert plain.preset == "paper" and plain.run_id == g.run_id  # same resolved config: the same run
+    # The protocol's own method_config overrides the preset's value.
+    over = load_protocol(write(tmp_path, text.replace("embedding_size = 8", "embedding_size = 8\nnum_frames = 12")))
+    assert dict(over.expand("smoke")[2].method_config)["num_frames"] == 12
+
+
+def test_builtin_vision_presets_give_the_cpu_settings():
+    """fig14 at small names the CPU preset; its runs hold exactly the CPU settings and the profile's budgets."""
+    proto = load_protocol("fig14")
+    xirl = next(r for r in proto.expand("small") if r.method == "xirl")
+    assert xirl.preset == "cpu" and proto.preset_of("xirl", "paper") == "paper"
+    assert dict(xirl.method_config) == {"encoder": "small_cnn", "learning_rate": 3e-4, "weight_decay": 0.0,
+                                        "image_size": 64, "iterations": 1000}
+
+
 def test_run_id_is_content_hash_and_json_round_trips(tmp_path):
     proto = load_protocol(write(tmp_path, TOY))
     a, b = proto.expand("smoke"), load_protocol(write(tmp_path, TOY)).expand("smoke")
@@ -79,7 +105,16 @@ def test_run_id_is_content_hash_and_json_round_trips(tmp_path):
     (('"graphirl"]', '"graphirll"]'), "field 'methods': unknown method 'graphirll'; known: env_reward, graphirl"),
     (('["toy/reach"]', '["toy/reech"]'), "field 'tasks': unknown task 'toy/reech'"),
     (("[profiles.smoke]", "[profiles.smok]"), "unknown profile 'profiles.smok'"),
-    (("iterations = 30", "iterationz = 30"), "profiles.smoke.fit.graphirl: graphirl config has no field 'iterationz'"),
+    (("iterations = 30", "iterationz = 30"), "profiles.smoke.fit.graphirl sets iterationz, which is not a budget"),
+    (("iterations = 30", "iterations = 30\nnum_frames = 4"),
+     "profiles.smoke.fit.graphirl sets num_frames, which is not a budget of graphirl (budgets: iterations, "
+     "log_every); a profile scales budgets only: choose a preset (paper, short) in [profiles.smoke.presets]"),
+    (("num_frames = 8", "num_framez = 8"), "method_config.graphirl / profiles.smoke.fit.graphirl: graphirl config "
+                                           "has no field 'num_framez'"),
+    (("[profiles.smoke.fit.graphirl]", "[profiles.smoke.presets]\ngraphirl = 'huge'\n[profiles.smoke.fit.graphirl]"),
+     "presets.graphirl (profile smoke): unknown preset of method 'graphirl' 'huge'; known: paper, short"),
+    (("[profiles.smoke.fit.graphirl]", "[presets]\nxirl = 'cpu'\n[profiles.smoke.fit.graphirl]"),
+     "names method 'xirl', which is not one of this protocol's methods"),
     (("name = \"toy\"", "name = toy"), "not valid TOML"),
     (("demos = 6", "demos = 'many'"), "field 'profiles.smoke.demos' must be a positive integer or 'full'"),
 ])
@@ -117,11 +152,10 @@ def test_cross_embodiment_demos_come_from_the_other_embodiments(tmp_path):
 
 
 def test_per_task_rl_budgets_and_protocol_method_config(tmp_path):
-    text = TOY.replace('tasks = ["toy/reach"]', 'tasks = ["toy/reach:point", "toy/reach:slow"]') + """
+    text = TOY.replace('tasks = ["toy/reach"]', 'tasks = ["toy/reach:point", "toy/reach:slow"]').replace(
+        "[method_config.graphirl]", "[method_config.graphirl]\naugment = false") + """
 [profiles.smoke.task_rl."toy/reach:slow"]
 total_steps = 450
-[method_config.graphirl]
-augment = false
 """
     runs = load_protocol(write(tmp_path, text)).expand("smoke")
     steps = {(r.task, r.method): r.rl.total_steps for r in runs}
