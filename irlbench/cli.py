@@ -84,23 +84,33 @@ def cmd_demos(args) -> int:
 
 
 def cmd_fit(args) -> int:
+    from irlbench.methods.fitting import FitSpec, fit_or_load, is_fitted, model_folder
     from irlbench.methods.registry import get_learner
+    from irlbench.protocols.speed import reference_speed
     from irlbench.reports.reward_curves import kendall_tau_on_demos
-    from irlbench.tasks.demos import DemoRequest, load_or_collect
+    from irlbench.tasks import get_task
+    from irlbench.tasks.demos import DemoSelection
 
     learner = get_learner(args.method)
-    config = learner.make_config(_overrides(args.set or []))
-    req = DemoRequest(spec=args.task, n=args.n, seed=args.seed, demonstrator=args.demonstrator or "",
-                      views=tuple(args.views or ()), image_size=args.image_size)
-    demos = load_or_collect(req, args.out / "cache" / "demos")
-    model = learner.fit(demos, config, seed=args.fit_seed,
-                        log=lambda step, v: print(f"  step {step}: " + ", ".join(f"{k}={x:.4f}" for k, x in v.items()),
-                                                  file=sys.stderr))
-    folder = model.save(args.out / "models" / f"{args.method}-{demos.key}-s{args.fit_seed}")
-    tau = kendall_tau_on_demos(model, args.task, req.demonstrator, views=req.views, image_size=req.image_size)
+    values = {**learner.preset(args.preset).values, **_overrides(args.set or [])}
+    learner.make_config(values)  # a bad override fails here, before any demo is made
+    task = get_task(args.task)
+    demonstrator = task.check_demonstrator(args.demonstrator or "")
+    demos = DemoSelection(specs=(str(task.resolve(args.task)),), demonstrator=demonstrator, n=args.n, seed=args.seed,
+                          views=tuple(args.views or ()), image_size=args.image_size) if learner.consumes else None
+    fit = FitSpec(method=args.method, config=tuple(sorted(values.items())), demos=demos, fit_seed=args.fit_seed,
+                  code_version=learner.code_version, preset=args.preset)
+    cache = args.out / "cache"
+    print(f"{'loading' if is_fitted(fit, cache) else 'fitting'} {fit.label()} -> {model_folder(fit, cache)}",
+          file=sys.stderr)
+    model = fit_or_load(fit, cache, speed=reference_speed)
+    if demos is None:
+        print(f"saved {model_folder(fit, cache)} ({args.method} learns nothing from demos)")
+        return 0
+    tau = kendall_tau_on_demos(model, demos.specs[0], demonstrator, views=demos.views, image_size=demos.image_size)
     spread = f"; embedding spread {tau['spread']:.3f}" if "spread" in tau else ""
-    print(f"saved {folder}; Kendall tau on 16 held-out demos: mean {tau['tau_mean']:.3f}, min {tau['tau_min']:.3f}"
-          + spread)
+    print(f"saved {model_folder(fit, cache)} (key {fit.key}); Kendall tau on 16 held-out demos: mean "
+          f"{tau['tau_mean']:.3f}, min {tau['tau_min']:.3f}" + spread)
     return 0
 
 
@@ -252,7 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("method")
     demo_args(sp)
     sp.add_argument("--fit-seed", type=int, default=0)
-    sp.add_argument("--set", nargs="*", metavar="KEY=VALUE", help="method config overrides")
+    sp.add_argument("--preset", default="paper", help="the method's named setting (methods' presets; default paper)")
+    sp.add_argument("--set", nargs="*", metavar="KEY=VALUE", help="method config overrides, over the preset's")
     sp.set_defaults(fn=cmd_fit)
 
     for name, fn, help_ in (("run", cmd_run, "run a protocol (resumes: finished runs are skipped)"),

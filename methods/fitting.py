@@ -67,6 +67,18 @@ class FitSpec:
         return cls(demos=demos, config=tuple((k, v) for k, v in d.pop("config")), **d)
 
 
+def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for pkg in ("irlbench", "torch", "numpy"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "absent"
+    return out
+
+
 def model_folder(fit: FitSpec, cache: Path) -> Path:
     """Where ``fit``'s model lives in a results cache (``cache/models/<method>-<key>``)."""
     return Path(cache) / "models" / f"{fit.method}-{fit.key}"
@@ -111,7 +123,7 @@ def fit_or_load(fit: FitSpec, cache: Path, *, speed: Callable[[], float] | None 
     shutil.rmtree(tmp, ignore_errors=True)
     model.save(tmp)
     (tmp / "fit.json").write_text(json.dumps({"fit": fit.to_json(), "curve": curve, "fit_s": fit_s,
-                                              "demo_key": demo_key}, indent=1, default=str))
+                                              "demo_key": demo_key, "versions": _versions()}, indent=1, default=str))
     try:
         os.replace(tmp, folder)
     except OSError:  # another worker finished the same model first: identical by construction

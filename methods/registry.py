@@ -59,8 +59,8 @@ def rescan_plugins() -> list[str]:
     global _plugins_loaded
     importlib.invalidate_caches()
     current = {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)}
-    for name in sorted(_plugin_names - current):
-        registry._items.pop(name, None)  # Registry has no public removal; only plugin names are dropped
+    for name in sorted(_plugin_names - current):  # only plugin names are dropped, never built-ins
+        registry.remove(name)
         _plugin_names.discard(name)
     _plugins_loaded = False
     _load_plugins()
@@ -71,15 +71,8 @@ def rescan_plugins() -> list[str]:
 def registered(name: str, value: type[RewardLearner] | str) -> Iterator[None]:
     """Register a learner under ``name`` inside a ``with`` block, then restore the registry as it was."""
     _load_plugins()
-    had, old = name in registry, registry._items.get(name)
-    registry.register(name, value, replace=True)
-    try:
+    with registry.override(name, value):
         yield
-    finally:
-        if had:
-            registry._items[name] = old  # type: ignore[assignment]
-        else:
-            registry._items.pop(name, None)
 
 
 def names() -> list[str]:
