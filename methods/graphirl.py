@@ -42,7 +42,8 @@ import numpy as np
 import torch
 from irlbench.methods.base import PAPER, LogFn, ObsBatch, Preset, RewardLearner
 from irlbench.methods.nets.goal_reward import EmbeddingRewardModel
-from irlbench.methods.nets.samplers import SAMPLERS, make_sampler
+from irlbench.methods.nets.optim import adam_step
+from irlbench.methods.nets.samplers import SAMPLERS, make_sampler, sample_videos
 from irlbench.methods.nets.tcc import LOSS_TYPES, SIMILARITIES, tcc_loss
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError
@@ -293,8 +294,7 @@ class GraphIRLLearner(RewardLearner):
 
         for step in range(1, config.iterations + 1):
             # 1. A batch of videos (distinct when there are enough) and sorted frames of each (§2.3).
-            picks = rng.choice(len(videos), size=config.batch_size, replace=len(videos) < config.batch_size)
-            idxs = [sampler.sample(len(videos[v]), rng) for v in picks]
+            picks, idxs = sample_videos([len(v) for v in videos], config.batch_size, sampler, rng)
             clips = [videos[v][i] for v, i in zip(picks, idxs)]  # each (T, N, 4)
             # 2. One augmentation per video, the same on all its frames (§1.1).
             if config.augment:
@@ -305,11 +305,7 @@ class GraphIRLLearner(RewardLearner):
             # 4. TCC over all ordered pairs of the batch (§2.2), one Adam step.
             loss = tcc_loss(embs, torch.from_numpy(np.stack(idxs)),
                             torch.tensor([len(videos[v]) for v in picks]), **tcc_options)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            if step % config.log_every == 0:
-                log(step, {"fit/loss": loss.item()})
+            adam_step(optimizer, loss, step, log, config.log_every)
 
         # 5. Goal embedding and distance scale from the training demos, every frame (§1.4);
         #    unaugmented unless goal_augment (deviation 2 in the module docstring).

@@ -44,7 +44,8 @@ from irlbench.methods.nets.encoders import (
     init_encoder,
 )
 from irlbench.methods.nets.frames import demo_videos, video_batch
-from irlbench.methods.nets.samplers import make_sampler
+from irlbench.methods.nets.optim import adam_step
+from irlbench.methods.nets.samplers import make_sampler, sample_videos
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ConfigError, ShapeError
 
@@ -143,8 +144,7 @@ class LIFSLearner(RewardLearner):
 
         for step in range(1, config.iterations + 1):
             # 1. T evenly spread frames of each of B videos: position t is the same fraction of every video.
-            picks = rng.choice(len(videos), size=B, replace=len(videos) < B)
-            idxs = [sampler.sample(len(videos[v]), rng) for v in picks]
+            picks, idxs = sample_videos([len(v) for v in videos], B, sampler, rng)
             x = video_batch([videos[v] for v in picks], idxs, config.image_size, rng, config.augmentations,
                             config.crop_scale).flatten(0, 1)  # (B·T, 3, S, S), one augmentation per video
             # 2. Embed and reconstruct from the same trunk features.
@@ -155,11 +155,7 @@ class LIFSLearner(RewardLearner):
             recon = reconstruction_loss(decoder(feats), x)
             loss = align + config.reconstruction_weight * recon
             # 3. One Adam step on encoder and decoder together.
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            if step % config.log_every == 0:
-                log(step, {"fit/loss": loss.item(), "fit/alignment": align.item(), "fit/reconstruction": recon.item()})
+            adam_step(optimizer, loss, step, log, config.log_every, {"alignment": align, "reconstruction": recon})
 
         # 4. Goal embedding and distance scale from the training demos' first and last frames (§2.5).
         model.net.eval()

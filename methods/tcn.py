@@ -41,7 +41,8 @@ from irlbench.methods.nets.encoders import (
     init_encoder,
 )
 from irlbench.methods.nets.frames import demo_videos, video_batch
-from irlbench.methods.nets.samplers import make_sampler
+from irlbench.methods.nets.optim import adam_step
+from irlbench.methods.nets.samplers import make_sampler, sample_videos
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ConfigError, ShapeError
 
@@ -186,8 +187,7 @@ class TCNLearner(RewardLearner):
 
         for step in range(1, config.iterations + 1):
             # 1. A window of T consecutive frames from each of B videos (§3.1).
-            picks = rng.choice(len(videos), size=B, replace=len(videos) < B)
-            idxs = [sampler.sample(len(videos[v]), rng) for v in picks]
+            picks, idxs = sample_videos([len(v) for v in videos], B, sampler, rng)
             x = video_batch([videos[v] for v in picks], idxs, config.image_size, rng, config.augmentations,
                             config.crop_scale)  # (B, T, 3, S, S), one augmentation per video (§2.4)
             # 2. Positives and negatives of every anchor, inside its own window.
@@ -197,11 +197,7 @@ class TCNLearner(RewardLearner):
             # 3. Embed, time-contrastive loss, one Adam step.
             embs = model.encode(x.flatten(0, 1)).reshape(B, T, -1)
             loss = tcn_loss(embs, pos, neg, config.temperature)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            if step % config.log_every == 0:
-                log(step, {"fit/loss": loss.item()})
+            adam_step(optimizer, loss, step, log, config.log_every)
 
         # 4. Goal embedding and distance scale from the training demos' first and last frames (§2.5).
         model.net.eval()

@@ -46,7 +46,8 @@ from irlbench.methods.nets.encoders import (
     init_encoder,
 )
 from irlbench.methods.nets.frames import demo_videos, video_batch
-from irlbench.methods.nets.samplers import SAMPLERS, make_sampler
+from irlbench.methods.nets.optim import adam_step
+from irlbench.methods.nets.samplers import SAMPLERS, make_sampler, sample_videos
 from irlbench.methods.nets.tcc import LOSS_TYPES, SIMILARITIES, tcc_loss
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ConfigError
@@ -116,8 +117,7 @@ class XIRLLearner(RewardLearner):
 
         for step in range(1, config.iterations + 1):
             # 1. A batch of videos (distinct when there are enough) and sorted frames of each (§2.3).
-            picks = rng.choice(len(videos), size=B, replace=len(videos) < B)
-            idxs = [sampler.sample(len(videos[v]), rng) for v in picks]
+            picks, idxs = sample_videos([len(v) for v in videos], B, sampler, rng)
             # 2. Those frames, one augmentation per video, at the method's resolution (§2.4).
             x = video_batch([videos[v] for v in picks], idxs, config.image_size, rng, config.augmentations,
                             config.crop_scale)  # (B, T, 3, S, S)
@@ -125,11 +125,7 @@ class XIRLLearner(RewardLearner):
             embs = model.encode(x.flatten(0, 1)).reshape(B, T, -1)
             loss = tcc_loss(embs, torch.from_numpy(np.stack(idxs)),
                             torch.tensor([len(videos[v]) for v in picks]), **tcc_options)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            if step % config.log_every == 0:
-                log(step, {"fit/loss": loss.item()})
+            adam_step(optimizer, loss, step, log, config.log_every)
 
         # 4. Goal embedding and distance scale from the training demos' first and last frames (§2.5).
         model.net.eval()

@@ -157,3 +157,11 @@ def make_sampler(name: str, num_frames: int, **kwargs: int) -> FrameSampler:
     if name not in SAMPLERS:
         raise UnknownNameError("frame sampler", name, SAMPLERS)
     return SAMPLERS[name](num_frames, **kwargs)
+
+
+def sample_videos(lengths: list[int], batch_size: int, sampler: FrameSampler,
+                  rng: np.random.Generator) -> tuple[np.ndarray, list[np.ndarray]]:
+    """A training batch: ``batch_size`` video indices (distinct when there are enough videos) and each one's
+    sorted frame indices from ``sampler``."""
+    picks = rng.choice(len(lengths), size=batch_size, replace=len(lengths) < batch_size)
+    return picks, [sampler.sample(lengths[v], rng) for v in picks]
