@@ -122,3 +122,27 @@ def register() -> None:
 
     if "toy/reach" not in irlbench.tasks.registry:
         irlbench.tasks.registry.register("toy/reach", "tests.toy_task:ToyReachTask")
+
+
+def toy_protocol(name: str, methods: list[str], *, seeds: int = 1, demos: int = 6, total_steps: int = 200,
+                 eval_every: int = 100, head: str = "", tail: str = "") -> str:
+    """The text of a smoke protocol on the toy task (tiny SAC, scripted demos); ``head`` goes into its
+    ``[demos]`` table, ``tail`` after its tables (method_config, presets, fit budgets ...)."""
+    return f"""
+name = "{name}"
+version = 1
+tasks = ["toy/reach"]
+methods = {list(methods)!r}
+[demos]
+demonstrator = "scripted"
+{head}[profiles.smoke]
+seeds = {seeds}
+demos = {demos}
+[profiles.smoke.rl]
+total_steps = {total_steps}
+eval_every = {eval_every}
+eval_episodes = 2
+learning_starts = 100
+batch_size = 32
+net_arch = [16, 16]
+{tail}""".replace("'", '"')

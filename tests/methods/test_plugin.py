@@ -22,27 +22,11 @@ from irlbench.protocols.runner import SerialExecutor, run_protocol
 from irlbench.protocols.spec import RunResult
 
 from tests.methods.test_conformance import video_demos
+from tests.toy_task import toy_protocol
 
 FIXTURE = Path(__file__).parents[1] / "fixtures" / "plugin_pkg"
 
-PROTOCOL = """
-name = "toy-plugin"
-version = 1
-tasks = ["toy/reach"]
-methods = ["env_reward", "plugin_progress"]
-[demos]
-demonstrator = "scripted"
-[profiles.smoke]
-seeds = 1
-demos = 6
-[profiles.smoke.rl]
-total_steps = 200
-eval_every = 100
-eval_episodes = 2
-learning_starts = 100
-batch_size = 32
-net_arch = [16, 16]
-"""
+PROTOCOL = toy_protocol("toy-plugin", ["env_reward", "plugin_progress"])
 
 
 @pytest.fixture(scope="module")

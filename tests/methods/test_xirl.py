@@ -19,6 +19,7 @@ from scipy.stats import kendalltau
 
 from tests.methods.conftest import make_reach_demos
 from tests.methods.test_conformance import TINY, video_demos
+from tests.toy_task import toy_protocol
 
 
 def heldout_tau(model, demos) -> float:
@@ -111,25 +112,7 @@ def test_xirl_model_is_the_learners_class():
     assert XIRLLearner.model_cls is XIRLModel and XIRLModel.method == "xirl"
 
 
-VISION_TOY = """
-name = "toy-vision"
-version = 1
-tasks = ["toy/reach"]
-methods = ["xirl"]
-[demos]
-demonstrator = "scripted"
-views = ["top"]
-image_size = 16
-[profiles.smoke]
-seeds = 1
-demos = 6
-[profiles.smoke.rl]
-total_steps = 200
-eval_every = 100
-eval_episodes = 2
-learning_starts = 100
-batch_size = 32
-net_arch = [16, 16]
+VISION_TOY = toy_protocol("toy-vision", ["xirl"], head='views = ["top"]\nimage_size = 16\n', tail="""
 [profiles.smoke.presets]
 xirl = "cpu"
 [method_config.xirl]
@@ -138,7 +121,7 @@ batch_size = 2
 [profiles.smoke.fit.xirl]
 image_size = 16
 iterations = 5
-"""
+""")
 
 
 def test_a_vision_reward_drives_rl_in_a_protocol(tmp_path):

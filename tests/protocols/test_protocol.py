@@ -10,29 +10,15 @@ from irlbench.protocols.protocol import available, load_protocol
 from irlbench.protocols.spec import RunSpec
 from irlbench.tasks.errors import ConfigError, UnknownNameError
 
-TOY = """
-name = "toy"
-version = 1
-tasks = ["toy/reach"]
-methods = ["env_reward", "graphirl"]
-[demos]
-demonstrator = "scripted"
-[profiles.smoke]
-seeds = 2
-demos = 6
-[profiles.smoke.rl]
-total_steps = 300
-eval_every = 150
-eval_episodes = 2
-learning_starts = 100
-batch_size = 32
-net_arch = [16, 16]
+from tests.toy_task import toy_protocol
+
+TOY = toy_protocol("toy", ["env_reward", "graphirl"], seeds=2, total_steps=300, eval_every=150, tail="""
 [method_config.graphirl]
 embedding_size = 8
 num_frames = 8
 [profiles.smoke.fit.graphirl]
 iterations = 30
-"""
+""")
 
 
 def write(tmp_path: Path, text: str) -> Path:
