@@ -94,7 +94,7 @@ def fit_or_load(fit: FitSpec, cache: Path, *, speed: Callable[[], float] | None 
     Args:
         fit: what to fit.
         cache: a results cache folder (``<out>/cache``): demos under ``demos/``, models under ``models/``.
-        speed: measures the machine's reference speed (``protocols.speed.reference_speed``), recorded in the
+        speed: measures the machine's reference speed (``irlbench.protocols.speed.reference_speed``), recorded in the
             model's meta as ``fit_speed_ref`` so reports can scale its time; None records none.
     """
     from irlbench.methods.registry import get_learner, load_model

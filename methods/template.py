@@ -19,7 +19,7 @@ The contract in four lines (``methods/base.py`` has the details):
 * a ``RewardModel`` with ``method``, ``rewards(batch) -> (B,)``, ``embed(batch) -> (B, E)``, and
   ``tensors()`` / ``load_tensors()`` for everything learned (saved without pickle);
 * a ``RewardLearner`` with ``name``, ``consumes``, ``config_cls``, ``model_cls`` and ``_fit``;
-* one registry line: ``registry.register("<name>", "methods.<file>:<Learner>")``.
+* one registry line: ``registry.register("<name>", "irlbench.methods.<file>:<Learner>")``.
 """
 
 from __future__ import annotations
