@@ -204,18 +204,34 @@ def cmd_regress(args) -> int:
     return 0 if result.passed and not summary.failures else 1
 
 
-def cmd_speed(args) -> int:
-    from irlbench.protocols.speed import CALIBRATION_PATH, calibrate
+def committed_speed_calibration() -> Path:
+    """The committed speed calibration, ``reports/baselines/speed_calibration.json`` (package data of reports)."""
+    from importlib.resources import files
 
+    from irlbench.protocols.speed import CALIBRATION_NAME
+
+    return Path(str(files("irlbench.reports") / "baselines" / CALIBRATION_NAME))
+
+
+def cmd_speed(args) -> int:
+    from irlbench.protocols.speed import calibrate, write_calibration
+
+    out = args.out or committed_speed_calibration().parent
     cal = calibrate(rounds=args.rounds, sac_steps=args.sac_steps, progress=lambda line: print(line, file=sys.stderr))
     print(f"this machine: {cal['reference_speed']:.0f} reference updates/s, {cal['ratio']:.2f} per SB3 SAC env "
           f"step/s; so the environment notes' machine ({cal['notes_sac_steps_per_s']:.0f} SAC steps/s) measures "
           f"about {cal['notes_reference_speed']:.0f}")
     if args.write:
-        path = args.path or CALIBRATION_PATH
-        path.write_text(json.dumps(cal, indent=1) + "\n")
-        print(f"written to {path}")
+        print(f"written to {write_calibration(cal, out)}")
     return 0
+
+
+def cmd_agreement(args) -> int:
+    from irlbench.tools.xmagical_agreement import run_agreement
+
+    path, ok = run_agreement(args.out, args.venv, args.quick, args.resets, args.speed_steps)
+    print(f"wrote {path}: {'PASS' if ok else 'FAIL'}")
+    return 0 if ok else 1
 
 
 def cmd_train_experts(args) -> int:
@@ -295,8 +311,18 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--rounds", type=int, default=5, help="interleaved measurements; the median ratio is kept")
     sp.add_argument("--sac-steps", type=int, default=300, help="SAC env steps timed per round")
     sp.add_argument("--write", action="store_true", help="store it as the calibration reports use")
-    sp.add_argument("--path", type=Path, help="where to write (default: reports/baselines/speed_calibration.json)")
+    sp.add_argument("--out", type=Path, help="with --write: folder to write speed_calibration.json into (default: "
+                                             "the committed reports/baselines/, which reports read)")
     sp.set_defaults(fn=cmd_speed)
+
+    sp = sub.add_parser("agreement", help="compare a port with its original, written as a report")
+    suites = sp.add_subparsers(dest="suite", required=True)
+    sp = suites.add_parser("xmagical", help="our SweepToTop against the original x-magical 0.0.4, in its own venv "
+                                            "(made if missing; minutes)")
+    from irlbench.tools.xmagical_agreement import add_arguments as agreement_arguments
+
+    agreement_arguments(sp, default_out=Path("reports/agreement"))
+    sp.set_defaults(fn=cmd_agreement)
 
     sp = sub.add_parser("regress", help="run the regression protocol and compare with the committed baseline")
     sp.add_argument("--protocol", default="regression")

@@ -21,9 +21,9 @@ from pathlib import Path
 import torch
 from irlbench.protocols.rl import train_sac
 from irlbench.protocols.spec import RLConfig, versions
+from irlbench.tasks.xmagical.experts import SAC_ACTOR_MODULES, SAC_FORMAT
 
-SAC_FORMAT = "irlbench-sac-actor-1"
-ACTOR_KEYS = ("latent_pi.", "mu.", "log_std.")
+ACTOR_KEYS = tuple(f"{name}." for name in SAC_ACTOR_MODULES)  # the state_dict entries the loader reads
 
 
 def save_actor(agent, pt: Path, meta: dict) -> Path:

@@ -8,8 +8,12 @@ an Adam step — on one thread for a fraction of a second, and returns updates p
 median beside their hours.
 
 ``calibrate`` ties the reference to the one speed the environment notes measured (SB3 SAC, 90 env steps/s on
-one thread): ``irlbench speed --write`` stores it in ``reports/baselines/speed_calibration.json``, and reports
-scale each run's and fit's hours to that machine by the speed it recorded.
+one thread): ``write_calibration`` stores it as ``speed_calibration.json`` in the folder its caller names
+(``irlbench speed --write``: the committed ``reports/baselines/``), and reports, given that file's path by
+their caller, scale each run's and fit's hours to that machine by the speed it recorded.
+
+Importing this module imports no torch (reports read ``read_calibration`` and ``REFERENCE_WORK`` from it); the
+functions that time things import it.
 """
 
 from __future__ import annotations
@@ -17,10 +21,12 @@ from __future__ import annotations
 import json
 import platform
 import time
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
+from irlbench.tasks.errors import ConfigError
 
 REFERENCE_WORK = "a 26-256-256-1 MLP, batch 256: forward, backward, Adam step, on 1 thread"
 
@@ -64,7 +70,7 @@ def reference_speed(seconds: float = 0.3, min_steps: int = 5) -> float:
 # The environment notes' one speed measured the same way we can measure it here: stable-baselines3 SAC with its
 # default MLP, on one torch thread, is update-bound at about 90 env steps/s on the machine the notes describe.
 NOTES_SAC_STEPS_PER_S = 90.0
-CALIBRATION_PATH = Path(__file__).resolve().parents[1] / "reports" / "baselines" / "speed_calibration.json"
+CALIBRATION_NAME = "speed_calibration.json"
 
 
 def sac_speed(steps: int = 300, warmup: int = 150) -> float:
@@ -90,7 +96,7 @@ def sac_speed(steps: int = 300, warmup: int = 150) -> float:
         torch.set_num_threads(threads)
 
 
-def calibrate(rounds: int = 5, sac_steps: int = 300, progress=None) -> dict:
+def calibrate(rounds: int = 5, sac_steps: int = 300, progress: Callable[[str], None] | None = None) -> dict:
     """How many reference updates/s the environment notes' machine would measure.
 
     Each round times ``reference_speed`` before and after a ``sac_speed`` measurement; the ratio of the two
@@ -115,10 +121,30 @@ def calibrate(rounds: int = 5, sac_steps: int = 300, progress=None) -> dict:
             "date": datetime.now(UTC).isoformat(timespec="seconds")}
 
 
-def read_calibration(path: Path = CALIBRATION_PATH) -> dict | None:
-    """The committed calibration (``irlbench speed --write``), or None when there is none."""
-    if not path.exists():
+def write_calibration(calibration: dict, out: Path) -> Path:
+    """Write ``calibration`` (from ``calibrate``) as ``out/speed_calibration.json``; returns its path."""
+    out = Path(out)
+    path = out / CALIBRATION_NAME
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(calibration, indent=1) + "\n")
+        tmp.replace(path)  # a reader never sees half a file
+    except OSError as e:
+        raise ConfigError(f"cannot write the speed calibration to {path}: {e.strerror or e}; "
+                          "pass --out a writable folder") from e
+    return path
+
+
+def read_calibration(path: Path | None = None) -> dict | None:
+    """The calibration stored at ``path`` (``irlbench speed --write``), or None when there is none.
+
+    The caller names the file (the CLI: the committed ``reports/baselines/speed_calibration.json``); without
+    one there is no calibration to read, and the answer is None.
+    """
+    if path is None or not Path(path).exists():
         return None
+    path = Path(path)
     try:
         cal = json.loads(path.read_text())
         speed = float(cal["notes_reference_speed"])

@@ -29,12 +29,82 @@ def test_demos_prints_key_and_success_rate(tmp_path, capsys):
 def test_speed_prints_the_ratio_and_writes_a_calibration_reports_can_read(tmp_path, capsys):
     from irlbench.protocols.speed import read_calibration
 
-    path = tmp_path / "speed.json"
-    assert main(["speed", "--rounds", "1", "--sac-steps", "5", "--write", "--path", str(path)]) == 0
+    out = tmp_path / "baselines"  # made by the writer
+    assert main(["speed", "--rounds", "1", "--sac-steps", "5", "--write", "--out", str(out)]) == 0
     captured = capsys.readouterr()
     assert "[round 1/1]" in captured.err and "environment notes' machine" in captured.out
+    path = out / "speed_calibration.json"
+    assert f"written to {path}" in captured.out and sorted(p.name for p in out.iterdir()) == [path.name]
     cal = read_calibration(path)
     assert cal["notes_reference_speed"] == pytest.approx(90.0 * cal["ratio"]) and len(cal["rounds"]) == 1
+
+
+def test_speed_calibration_is_read_from_the_path_its_caller_names(tmp_path):
+    import re
+
+    from irlbench.protocols.speed import read_calibration, write_calibration
+    from irlbench.tasks.errors import IrlbenchError
+
+    from irlbench.cli import committed_speed_calibration
+
+    assert read_calibration() is None  # protocols know no file of their own
+    assert read_calibration(tmp_path / "none.json") is None
+    cal = read_calibration(committed_speed_calibration())  # the committed file, found by the CLI
+    assert cal is not None and cal["notes_reference_speed"] > 0 and len(cal["rounds"]) >= 3
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(IrlbenchError, match=f"{re.escape(str(blocker))}.*pass --out a writable folder"):
+        write_calibration(cal, blocker)
+
+
+def test_importing_the_speed_module_imports_no_torch():
+    import subprocess
+    import sys
+
+    # reports import read_calibration and REFERENCE_WORK from it, and must not pay for torch
+    code = "import sys, irlbench.protocols.speed; print('torch' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "False"
+
+
+def test_agreement_command_parses_and_names_its_output_folder(tmp_path, capsys):
+    from pathlib import Path
+
+    from irlbench.cli import build_parser
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["agreement", "xmagical", "--help"])
+    assert exit_.value.code == 0
+    assert "--out" in capsys.readouterr().out
+    args = build_parser().parse_args(["agreement", "xmagical", "--out", str(tmp_path), "--quick"])
+    assert args.out == tmp_path and args.quick and args.venv is None
+    assert build_parser().parse_args(["agreement", "xmagical"]).out == Path("reports/agreement")
+
+
+def test_agreement_report_goes_where_its_caller_says_and_an_unwritable_folder_is_named(tmp_path):
+    from irlbench.tools.xmagical_agreement import main as agreement_main
+    from irlbench.tools.xmagical_agreement import write_report
+
+    path = write_report(["# title", "body"], tmp_path / "a" / "b")
+    assert path == tmp_path / "a" / "b" / "xmagical.md" and path.read_text() == "# title\nbody\n"
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    # refused before the reference venv is built, with the path and the fix
+    assert main(["agreement", "xmagical", "--out", str(blocker / "sub"), "--venv", str(tmp_path / "venv")]) == 2
+    assert agreement_main(["--out", str(blocker), "--venv", str(tmp_path / "venv")]) == 2
+    assert not (tmp_path / "venv").exists()
+    with pytest.raises(SystemExit):
+        agreement_main([])  # the module has no default folder: --out is required
+
+
+def test_agreement_probe_reads_our_controller_by_its_module_path():
+    from pathlib import Path
+
+    from irlbench.tasks.xmagical import controller
+
+    from irlbench.tools.xmagical_agreement import PROBE, controller_path
+
+    assert PROBE.is_file() and controller_path() == Path(controller.__file__).resolve()
 
 
 def test_demo_progress_writes_a_few_lines_to_a_log_and_one_line_to_a_terminal():

@@ -34,7 +34,8 @@ from irlbench.tasks.errors import ConfigError, CorruptFileError
 from irlbench.tasks.xmagical.controller import Sweeper, SweepParams
 
 EXPERTS_ENV = "IRLBENCH_XMAGICAL_EXPERTS"
-SAC_FORMAT = "irlbench-sac-actor-1"
+SAC_FORMAT = "irlbench-sac-actor-1"  # the "format" tag of a saved actor's JSON; protocols.experts writes it
+SAC_ACTOR_MODULES = ("latent_pi", "mu", "log_std")  # the SB3 actor's sub-modules a saved state_dict holds
 
 
 def sample_params(embodiment: str, seed: int) -> SweepParams:
@@ -117,8 +118,8 @@ class SACExpert:
             raise CorruptFileError(f"SAC expert weights {weights} are missing") from e
         except Exception as e:  # noqa: BLE001 - any failure to read is a corrupt file
             raise CorruptFileError(f"cannot read SAC expert weights {weights}: {type(e).__name__}: {e}") from e
-        modules = {"latent_pi": self.latent_pi, "mu": self.mu, "log_std": self.log_std}
-        for name, module in modules.items():
+        for name in SAC_ACTOR_MODULES:
+            module = getattr(self, name)
             sub = {k[len(name) + 1:]: v for k, v in state.items() if k.startswith(name + ".")}
             try:
                 module.load_state_dict(sub)

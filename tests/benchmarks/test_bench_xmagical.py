@@ -2,7 +2,7 @@
 
 Targets (issue 5): state-only env steps/s >= 10x the original's State env (which draws a 384 x 384 frame every
 step); with allocentric frames at 384 x 384 >= 2x the original's Pixels env; at 112 x 112 faster than at 384.
-The original runs in its own venv (``tasks/xmagical/agreement.py``); without it these tests skip.
+The original runs in its own venv (``irlbench/tools/xmagical_agreement.py``); without it these tests skip.
 Run: pytest -m benchmark --benchmark-enable tests/benchmarks/test_bench_xmagical.py -p no:cacheprovider
 """
 
@@ -12,8 +12,9 @@ import time
 
 import numpy as np
 import pytest
-from irlbench.tasks.xmagical.agreement import CREATE_HINT, ref_python, run_probe
 from irlbench.tasks.xmagical.sweep_to_top import SweepToTopTask
+
+from irlbench.tools.xmagical_agreement import CREATE_HINT, ref_python, run_probe
 
 pytestmark = pytest.mark.benchmark
 

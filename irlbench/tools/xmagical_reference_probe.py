@@ -1,9 +1,10 @@
-"""Measure the original x-magical 0.0.4 (run by ``agreement`` inside the reference venv, never imported here).
+"""Measure the original x-magical 0.0.4 (run by ``xmagical_agreement`` inside the reference venv, never imported).
 
-Usage: ``<ref-venv>/bin/python reference_probe.py request.json result.json``. The request names the checks to
-run (``resets``, ``open_loop``, ``policy``, ``render``, ``speed``); the result holds plain numbers (and, for
-``render``, the path of an ``.npz`` of frames). It uses only the original's public objects (env, bodies) and
-imports from irlbench only ``controller.py``, by file path, for the shared scripted policy.
+Usage: ``<ref-venv>/bin/python xmagical_reference_probe.py request.json result.json``. The request names the
+checks to run (``resets``, ``open_loop``, ``policy``, ``render``, ``speed``); the result holds plain numbers (and,
+for ``render``, the path of an ``.npz`` of frames). It uses only the original's public objects (env, bodies) and
+imports from irlbench only ``tasks/xmagical/controller.py``, by the file path the request gives
+(``policy.controller_path``), for the shared scripted policy: the reference venv has no irlbench installed.
 """
 
 from __future__ import annotations

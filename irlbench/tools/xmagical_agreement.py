@@ -1,9 +1,11 @@
-"""Agreement of our SweepToTop with the original x-magical 0.0.4, written to ``reports/agreement/xmagical.md``.
+"""Agreement of our SweepToTop with the original x-magical 0.0.4, written as ``xmagical.md`` into ``--out``.
 
-Run ``python -m irlbench.tasks.xmagical.agreement`` (about two minutes on 2 cores). It creates the reference venv if it
-is missing (``.xmagical-ref-venv`` at the repository root, or ``$IRLBENCH_XMAGICAL_REF_VENV``; git-ignored),
-with ``pip install x-magical==0.0.4`` (pymunk 5.6, gym 0.26), runs ``reference_probe.py`` there on the same
-layouts and action sequences as ours, and compares:
+Run ``irlbench agreement xmagical --out DIR`` (or ``python -m irlbench.tools.xmagical_agreement --out DIR``;
+about two minutes on 2 cores); the committed report is ``reports/agreement/xmagical.md``, made from the repository
+root with ``irlbench agreement xmagical``. It creates the reference venv if it is missing (``--venv``, else
+``$IRLBENCH_XMAGICAL_REF_VENV``, else ``.xmagical-ref-venv`` in the current directory; git-ignored at the
+repository root), with ``pip install x-magical==0.0.4`` (pymunk 5.6, gym 0.26), runs
+``xmagical_reference_probe.py`` there on the same layouts and action sequences as ours, and compares:
 
 1. reset-state distributions (robot pose, common block y, slot use) and the state function on equal layouts;
 2. the robot's pose after identical open-loop action sequences, without and with contacts;
@@ -28,23 +30,36 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[2]
+from irlbench.tasks.errors import ConfigError
+
 VENV_ENV = "IRLBENCH_XMAGICAL_REF_VENV"
-DEFAULT_VENV = REPO / ".xmagical-ref-venv"
-PROBE = Path(__file__).with_name("reference_probe.py")
-CONTROLLER = Path(__file__).with_name("controller.py")
-REPORT = REPO / "reports" / "agreement" / "xmagical.md"
+DEFAULT_VENV = Path(".xmagical-ref-venv")  # relative to the current directory, as the command is run
+PROBE = Path(__file__).with_name("xmagical_reference_probe.py")  # a script for the reference venv's python
+REPORT_NAME = "xmagical.md"
+COMMAND = "irlbench agreement xmagical"
 EMBS = ("gripper", "shortstick", "mediumstick", "longstick")
 CREATE_HINT = (f"python -m venv {DEFAULT_VENV} && {DEFAULT_VENV}/bin/pip install x-magical==0.0.4 "
-               f"(or run `python -m irlbench.tasks.xmagical.agreement`, which does it; {VENV_ENV} overrides the path)")
+               f"(or run `{COMMAND}`, which does it; --venv or {VENV_ENV} overrides the path)")
+
+
+def controller_path() -> Path:
+    """Our scripted policy's source file, which the probe loads by path inside the reference venv."""
+    from irlbench.tasks.xmagical import controller
+
+    return Path(controller.__file__).resolve()
 
 
 # --- the reference venv ---------------------------------------------------------------------------------------
 
 
+def reference_venv(venv: Path | None = None) -> Path:
+    """The reference venv's folder: ``venv``, else ``$IRLBENCH_XMAGICAL_REF_VENV``, else ``DEFAULT_VENV``."""
+    return Path(venv or os.environ.get(VENV_ENV) or DEFAULT_VENV).absolute()
+
+
 def ref_python(venv: Path | None = None) -> Path | None:
     """The reference venv's python if x-magical is installed there, else None."""
-    venv = Path(venv or os.environ.get(VENV_ENV) or DEFAULT_VENV)
+    venv = reference_venv(venv)
     py = venv / "bin" / "python"
     if not py.exists() or not list((venv / "lib").glob("python*/site-packages/xmagical")):
         return None
@@ -53,7 +68,7 @@ def ref_python(venv: Path | None = None) -> Path | None:
 
 def ensure_ref_venv(venv: Path | None = None) -> Path:
     """Create the reference venv with x-magical 0.0.4 if it is not there; return its python."""
-    venv = Path(venv or os.environ.get(VENV_ENV) or DEFAULT_VENV)
+    venv = reference_venv(venv)
     py = ref_python(venv)
     if py:
         return py
@@ -287,29 +302,55 @@ TOL = {
 }
 
 
-def write_report(sections: list[str], path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
+def report_folder(out: Path) -> Path:
+    """``out``, created if missing; a ConfigError naming it if it cannot be (checked before minutes of work)."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"cannot write the agreement report into {out}: {e.strerror or e}; "
+                          "pass --out a writable folder") from e
+    if not os.access(out, os.W_OK):
+        raise ConfigError(f"cannot write the agreement report into {out}: not writable; pass --out a writable folder")
+    return out
+
+
+def write_report(sections: list[str], out: Path) -> Path:
+    """Write the report's sections as ``out/xmagical.md``; returns its path."""
+    path = report_folder(out) / REPORT_NAME
     path.write_text("\n".join(sections) + "\n")
+    return path
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--venv", type=Path, default=None, help=f"reference venv (default {DEFAULT_VENV})")
-    ap.add_argument("--out", type=Path, default=REPORT)
-    ap.add_argument("--quick", action="store_true", help="fewer cases (a smoke run)")
-    ap.add_argument("--resets", type=int, default=1000)
-    ap.add_argument("--speed-steps", type=int, default=1500)
-    args = ap.parse_args(argv)
+def add_arguments(parser: argparse.ArgumentParser, default_out: Path | None = None) -> argparse.ArgumentParser:
+    """The agreement's options, shared by ``irlbench agreement xmagical`` and ``python -m`` this module.
 
-    py = ensure_ref_venv(args.venv)
-    cases = make_cases(args.quick)
-    n_resets = 60 if args.quick else args.resets
+    Without ``default_out``, ``--out`` is required: the caller always names where the report goes.
+    """
+    where = f"(default: {default_out}, relative to the current directory)" if default_out else "(required)"
+    parser.add_argument("--out", type=Path, default=default_out, required=default_out is None,
+                        help=f"folder to write {REPORT_NAME} into {where}")
+    parser.add_argument("--venv", type=Path, default=None,
+                        help=f"reference venv, made if missing (default: ${VENV_ENV}, else ./{DEFAULT_VENV})")
+    parser.add_argument("--quick", action="store_true", help="fewer cases (a smoke run)")
+    parser.add_argument("--resets", type=int, default=1000, help="seeded resets per embodiment on each side")
+    parser.add_argument("--speed-steps", type=int, default=1500, help="env steps per speed measurement")
+    return parser
+
+
+def run_agreement(out: Path, venv: Path | None = None, quick: bool = False, resets: int = 1000,
+                  speed_steps: int = 1500) -> tuple[Path, bool]:
+    """Measure both implementations, write ``out/xmagical.md``; returns its path and whether every check passed."""
+    report_folder(out)
+    py = ensure_ref_venv(venv)
+    cases = make_cases(quick)
+    n_resets = 60 if quick else resets
     with tempfile.TemporaryDirectory() as tmp:
         frames_path = str(Path(tmp) / "frames.npz")
         request = {
             "resets": {"embodiments": list(EMBS), "n": n_resets},
             "open_loop": {"cases": cases["open_loop"]},
-            "policy": {"cases": cases["policy"], "controller_path": str(CONTROLLER)},
+            "policy": {"cases": cases["policy"], "controller_path": str(controller_path())},
             "render": {"cases": cases["render"], "frames_path": frames_path},
         }
         t0 = time.perf_counter()
@@ -320,18 +361,18 @@ def main(argv: list[str] | None = None) -> int:
     # Each rate is the best of a few runs (2 for the original, 3 for ours), which is the least disturbed.
     speed_ref, speed_ours = {}, {}
     for emb in ("gripper", "longstick"):
-        runs = [run_probe({"speed": {"embodiment": emb, "steps": args.speed_steps}}, py)["speed"] for _ in range(2)]
+        runs = [run_probe({"speed": {"embodiment": emb, "steps": speed_steps}}, py)["speed"] for _ in range(2)]
         speed_ref[emb] = {k: max(r[k] for r in runs) for k in runs[0]}
         speed_ours[emb] = {
-            "state": max(our_speed(emb, 4 * args.speed_steps) for _ in range(3)),
-            "pixels384": max(our_speed(emb, args.speed_steps, ("allocentric",), 384) for _ in range(3)),
-            "pixels112": max(our_speed(emb, args.speed_steps, ("allocentric",), 112) for _ in range(3))}
+            "state": max(our_speed(emb, 4 * speed_steps) for _ in range(3)),
+            "pixels384": max(our_speed(emb, speed_steps, ("allocentric",), 384) for _ in range(3)),
+            "pixels112": max(our_speed(emb, speed_steps, ("allocentric",), 112) for _ in range(3))}
 
     ok = True
     sec: list[str] = [
         "# X-MAGICAL SweepToTop: agreement with the original",
         "",
-        "Generated by `python -m irlbench.tasks.xmagical.agreement` (do not edit by hand). Ours: `tasks/xmagical` on "
+        f"Generated by `{COMMAND}` (do not edit by hand). Ours: `tasks/xmagical` on "
         f"pymunk {__import__('pymunk').version} and gymnasium {__import__('gymnasium').__version__}; reference: "
         f"x-magical {ref['versions']['xmagical']} on pymunk {ref['versions']['pymunk']}, gym "
         f"{ref['versions']['gym']}, in its own venv. Machine: {platform.machine()}, {os.cpu_count()} cores "
@@ -444,8 +485,18 @@ def main(argv: list[str] | None = None) -> int:
             "`eval_score`; `score` equals the original's `eval_score`.",
             "* Diverse (GraphIRL appendix C.2) is not in x-magical 0.0.4 and is not compared here.", "",
             f"Overall: {'PASS' if ok else 'FAIL'}."]
-    write_report(sec, args.out)
-    print(f"wrote {args.out}: {'PASS' if ok else 'FAIL'}")
+    return write_report(sec, out), ok
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = add_arguments(argparse.ArgumentParser(prog="python -m irlbench.tools.xmagical_agreement",
+                                                 description=__doc__.split("\n")[0])).parse_args(argv)
+    try:
+        path, ok = run_agreement(args.out, args.venv, args.quick, args.resets, args.speed_steps)
+    except ConfigError as e:
+        print(f"xmagical_agreement: error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}: {'PASS' if ok else 'FAIL'}")
     return 0 if ok else 1
 
 
