@@ -1,19 +1,26 @@
 """Stage 1: tasks — environments, experts, cameras, object boxes, demonstrations.
 
-``import tasks`` is cheap: it loads neither MuJoCo nor pymunk. Task families register
-themselves here by ``"module:attr"`` and are imported at first use.
+``import irlbench.tasks`` is cheap: it loads neither MuJoCo nor pymunk. Task families register themselves here
+by ``"module:attr"`` and are imported at first use; the import also registers every task env with gymnasium
+under the ``irlbench/`` namespace, with string entry points (as gymnasium-robotics does), so::
+
+    import gymnasium as gym
+    import irlbench.tasks
+
+    gym.register_envs(irlbench.tasks)  # a no-op that keeps linters from dropping the import
+    env = gym.make("irlbench/XArmReach-v0")
+
+works without more calls (:func:`register_gym_envs` stays, idempotent, for callers that call it).
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
+import gymnasium as gym
 from irlbench.tasks.base import Policy, Task, TaskSpec
 from irlbench.tasks.errors import ConfigError, CorruptFileError, IrlbenchError, ShapeError, UnknownNameError
 from irlbench.tasks.registry import Registry
-
-if TYPE_CHECKING:
-    import gymnasium as gym
 
 registry: Registry[type[Task]] = Registry("task")
 registry.register("xarm/reach", "irlbench.tasks.xarm.reach:ReachTask")
@@ -22,38 +29,23 @@ registry.register("xarm/peg-in-box", "irlbench.tasks.xarm.peg_in_box:PegInBoxTas
 registry.register("mujoco/state-pusher", "irlbench.tasks.pusher.state_pusher:StatePusherTask")
 registry.register("xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopTask")
 
-_GYM_IDS = {
-    "irlbench/XArmReach-v0": ("xarm/reach", "irlbench.tasks.xarm.reach:ReachEnv", {"max_episode_steps": 50}),
-    "irlbench/XArmPush-v0": ("xarm/push", "irlbench.tasks.xarm.push:PushEnv", {"max_episode_steps": 50}),
-    "irlbench/XArmPegInBox-v0": (
-        "xarm/peg-in-box", "irlbench.tasks.xarm.peg_in_box:PegInBoxEnv", {"max_episode_steps": 50}),
-    "irlbench/StatePusher-v0": (
-        "mujoco/state-pusher", "irlbench.tasks.pusher.state_pusher:StatePusherEnv", {"max_episode_steps": 100}),
-    "irlbench/SweepToTop-Gripper-Standard-v0": (
-        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
-        {"max_episode_steps": 100, "kwargs": {"embodiment": "gripper", "variant": "standard"}}),
-    "irlbench/SweepToTop-Gripper-Diverse-v0": (
-        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
-        {"max_episode_steps": 100, "kwargs": {"embodiment": "gripper", "variant": "diverse"}}),
-    "irlbench/SweepToTop-Shortstick-Standard-v0": (
-        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
-        {"max_episode_steps": 100, "kwargs": {"embodiment": "shortstick", "variant": "standard"}}),
-    "irlbench/SweepToTop-Shortstick-Diverse-v0": (
-        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
-        {"max_episode_steps": 100, "kwargs": {"embodiment": "shortstick", "variant": "diverse"}}),
-    "irlbench/SweepToTop-Mediumstick-Standard-v0": (
-        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
-        {"max_episode_steps": 100, "kwargs": {"embodiment": "mediumstick", "variant": "standard"}}),
-    "irlbench/SweepToTop-Mediumstick-Diverse-v0": (
-        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
-        {"max_episode_steps": 100, "kwargs": {"embodiment": "mediumstick", "variant": "diverse"}}),
-    "irlbench/SweepToTop-Longstick-Standard-v0": (
-        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
-        {"max_episode_steps": 50, "kwargs": {"embodiment": "longstick", "variant": "standard"}}),
-    "irlbench/SweepToTop-Longstick-Diverse-v0": (
-        "xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv",
-        {"max_episode_steps": 50, "kwargs": {"embodiment": "longstick", "variant": "diverse"}}),
+# gymnasium ids: entry points are "module:Class" strings, imported at gym.make (the env's module is the
+# task's: a Task's ``gym_id`` names the same id, which the tests check).
+GYM_ENVS: dict[str, dict[str, Any]] = {
+    "irlbench/XArmReach-v0": {"entry_point": "irlbench.tasks.xarm.reach:ReachEnv", "max_episode_steps": 50},
+    "irlbench/XArmPush-v0": {"entry_point": "irlbench.tasks.xarm.push:PushEnv", "max_episode_steps": 50},
+    "irlbench/XArmPegInBox-v0": {
+        "entry_point": "irlbench.tasks.xarm.peg_in_box:PegInBoxEnv", "max_episode_steps": 50},
+    "irlbench/StatePusher-v0": {
+        "entry_point": "irlbench.tasks.pusher.state_pusher:StatePusherEnv", "max_episode_steps": 100},
 }
+# X-MAGICAL's eight (embodiment, variant) envs, named as ``sweep_to_top.gym_id`` names them; the long stick's
+# episodes are 50 steps (appendix).
+for _embodiment, _steps in (("gripper", 100), ("shortstick", 100), ("mediumstick", 100), ("longstick", 50)):
+    for _variant in ("standard", "diverse"):
+        GYM_ENVS[f"irlbench/SweepToTop-{_embodiment.capitalize()}-{_variant.capitalize()}-v0"] = {
+            "entry_point": "irlbench.tasks.xmagical.sweep_to_top:SweepToTopEnv", "max_episode_steps": _steps,
+            "kwargs": {"embodiment": _embodiment, "variant": _variant}}
 
 
 def get_task(name: str | TaskSpec) -> Task:
@@ -69,16 +61,16 @@ def make_env(spec: str | TaskSpec, **kwargs: object) -> gym.Env:
 
 
 def register_gym_envs() -> None:
-    """Register every task env with gymnasium under the ``irlbench/`` namespace (idempotent)."""
-    import gymnasium as gym
-
-    for gym_id, (_, entry, *extra) in _GYM_IDS.items():
-        # An optional third item holds more gym.register arguments (e.g. max_episode_steps).
+    """Register every task env with gymnasium under the ``irlbench/`` namespace (idempotent; done at import)."""
+    for gym_id, spec in GYM_ENVS.items():
         if gym_id not in gym.registry:
-            gym.register(id=gym_id, entry_point=entry, **(extra[0] if extra else {}))
+            gym.register(id=gym_id, **spec)
 
+
+register_gym_envs()
 
 __all__ = [
+    "GYM_ENVS",
     "ConfigError",
     "CorruptFileError",
     "IrlbenchError",

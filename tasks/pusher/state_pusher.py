@@ -1,9 +1,10 @@
 """The state Pusher: an end effector pushes a puck to a randomised goal (RLV's pusher, spec §7, appendix G).
 
-This module holds the scene builder (:func:`build_pusher_xml`), the RL env (:class:`StatePusherEnv`),
-the scripted expert (:class:`StatePusherExpert`), the demonstrators (``hand``: a human-like hand
-pushing the puck in a robot-free scene with varied visuals; ``effector``: the expert) and the task
-object (:class:`StatePusherTask`).
+This module holds the scene builder (:func:`build_pusher_xml`), the observation layout
+(:func:`pusher_state`), the RL env (:class:`StatePusherEnv`), the scripted expert
+(:class:`StatePusherExpert`), the demonstrators (``hand``: a human-like hand pushing the puck in a
+robot-free scene with varied visuals; ``effector``: the expert) and the task object
+(:class:`StatePusherTask`).
 
 What the sources fix (spec §7): RLV's env is multiworld's Sawyer push-and-reach env with a 2-D
 end-effector action, the hand held at z = 0.05, hand space x in [-0.28, 0.28], y in [0.3, 0.9],
@@ -18,24 +19,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import mujoco
 import numpy as np
-from gymnasium import spaces
-from gymnasium.wrappers import TimeLimit
 from irlbench.tasks.demos import Trajectory
-from irlbench.tasks.errors import ShapeError
-from irlbench.tasks.xarm.camera import Projector, cube_corners, geom_box_corners, local_box_corners
-from irlbench.tasks.xarm.hand import HandScene, demo_steps, disc, draw_style, push_path, rounded, yaw_quat, z_quat
-from irlbench.tasks.xarm.push import unstable_reason
-from irlbench.tasks.xarm.render import ViewRenderer, ViewsEnv
-from irlbench.tasks.xarm.scene import SceneStyle, hand_body_xml
-from irlbench.tasks.xarm.task import MujocoTask, empty_frames, record_expert_demo
+from irlbench.tasks.mujoco.camera import cube_corners, local_box_corners
+from irlbench.tasks.mujoco.env import MujocoTaskEnv, option_vector, unwrapped_with
+from irlbench.tasks.mujoco.hand import HandScene, draw_look, hand_body_xml, yaw_quat, z_quat
+from irlbench.tasks.mujoco.mjcf import numbers, rgba
+from irlbench.tasks.mujoco.motion import demo_steps, disc, push_path
+from irlbench.tasks.mujoco.recording import hand_trajectory, record_expert_demo, rounded
+from irlbench.tasks.mujoco.task import MujocoTask
 
-GYM_ID = "irlbench/StatePusher-v0"
 EPISODE_STEPS = 100
 """RLV's sampler horizon for its MuJoCo domain."""
 
@@ -95,20 +93,13 @@ class PusherStyle:
     floor_rgb: tuple[float, float, float] = (0.3, 0.3, 0.33)
     light_diffuse: float = 0.6
     light_dir: tuple[float, float, float] = (0.2, -0.3, -1.0)
-    hand: SceneStyle = field(default_factory=SceneStyle)
-    """Skin and sleeve of the demonstrator's hand (the other fields are unused)."""
+    skin_rgb: tuple[float, float, float] = (0.87, 0.68, 0.56)
+    sleeve_rgb: tuple[float, float, float] = (0.2, 0.25, 0.4)
+    """Skin and sleeve of the demonstrator's hand (scenes with ``agent="hand"``)."""
 
     def __post_init__(self) -> None:
         if self.goal_shape not in GOAL_MARKER_SHAPES:
             raise ValueError(f"unknown goal shape {self.goal_shape!r}; known: {', '.join(GOAL_MARKER_SHAPES)}")
-
-
-def _f(values: Sequence[float]) -> str:
-    return " ".join(f"{float(v):.6g}" for v in values)
-
-
-def _rgba(rgb: Sequence[float]) -> str:
-    return _f((*rgb[:3], 1.0))
 
 
 def _look_at(pos: Sequence[float], target: Sequence[float]) -> str:
@@ -118,11 +109,11 @@ def _look_at(pos: Sequence[float], target: Sequence[float]) -> str:
     right = np.cross(f, [0.0, 0.0, 1.0])
     right /= np.linalg.norm(right)
     up = np.cross(right, f)
-    return _f((*right, *up))
+    return numbers((*right, *up))
 
 
 def _goal_marker(style: PusherStyle) -> str:
-    common = f'name="goal_marker" rgba="{_rgba(style.goal_rgb)}" contype="0" conaffinity="0"'
+    common = f'name="goal_marker" rgba="{rgba(style.goal_rgb)}" contype="0" conaffinity="0"'
     if style.goal_shape == "disc":
         return f'<geom {common} type="cylinder" size="0.035 0.0015" pos="0 0 0.0015"/>'
     if style.goal_shape == "square":
@@ -148,8 +139,8 @@ def build_pusher_xml(style: PusherStyle | None = None, agent: str = "effector") 
     hx, hy, hz = TABLE_HALF
     legs = "\n".join(
         f'      <geom name="leg{i}" type="box" size="0.025 0.025 0.37" '
-        f'pos="{_f((sx * (hx - 0.05), sy * (hy - 0.05), -0.39))}" '
-        f'rgba="{_rgba(s.table_rgb)}" contype="0" conaffinity="0"/>'
+        f'pos="{numbers((sx * (hx - 0.05), sy * (hy - 0.05), -0.39))}" '
+        f'rgba="{rgba(s.table_rgb)}" contype="0" conaffinity="0"/>'
         for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))))
     if agent == "effector":
         tip_half = (HAND_Z - TIP_BOTTOM) / 2
@@ -173,14 +164,14 @@ def build_pusher_xml(style: PusherStyle | None = None, agent: str = "effector") 
                      '      <freejoint name="puck_joint"/>')
         puck_geom = (f'<geom name="puck_geom" type="cylinder" size="{PUCK_RADIUS:g} {PUCK_HALF_HEIGHT:g}" '
                      f'mass="{PUCK_MASS:g}" '
-                     f'friction="{PUCK_FRICTION:g} 0.005 0.0001" solref="{CONTACT_SOLREF}" rgba="{_rgba(s.puck_rgb)}" '
+                     f'friction="{PUCK_FRICTION:g} 0.005 0.0001" solref="{CONTACT_SOLREF}" rgba="{rgba(s.puck_rgb)}" '
                      'contype="1" conaffinity="3"/>')
         flags = ""
     else:
-        actor = hand_body_xml(s.hand, camera=False, pos=(*HAND_START, 0.03))
+        actor = hand_body_xml(s.skin_rgb, s.sleeve_rgb, pos=(*HAND_START, 0.03))
         puck_head = f'<body name="puck" mocap="true" pos="0 {PUCK_START_Y:g} {PUCK_HALF_HEIGHT:g}">'
         puck_geom = (f'<geom name="puck_geom" type="cylinder" size="{PUCK_RADIUS:g} {PUCK_HALF_HEIGHT:g}" '
-                     f'rgba="{_rgba(s.puck_rgb)}" contype="0" conaffinity="0"/>')
+                     f'rgba="{rgba(s.puck_rgb)}" contype="0" conaffinity="0"/>')
         flags = '<flag contact="disable"/>'
         actuators = ""
     tp, td = THIRD_PERSON, TOP_DOWN
@@ -197,14 +188,14 @@ def build_pusher_xml(style: PusherStyle | None = None, agent: str = "effector") 
     <geom contype="0" conaffinity="0"/>
   </default>
   <worldbody>
-    <light name="sun" directional="true" castshadow="false" pos="0 0.6 3" dir="{_f(ld)}"
-           diffuse="{_f([s.light_diffuse] * 3)}" specular="0 0 0"/>
-    <geom name="floor" type="plane" size="3 3 0.1" pos="0 0.6 -0.76" rgba="{_rgba(s.floor_rgb)}"/>
-    <camera name="third_person" pos="{_f(tp["pos"])}" xyaxes="{_look_at(tp["pos"], tp["target"])}"
+    <light name="sun" directional="true" castshadow="false" pos="0 0.6 3" dir="{numbers(ld)}"
+           diffuse="{numbers([s.light_diffuse] * 3)}" specular="0 0 0"/>
+    <geom name="floor" type="plane" size="3 3 0.1" pos="0 0.6 -0.76" rgba="{rgba(s.floor_rgb)}"/>
+    <camera name="third_person" pos="{numbers(tp["pos"])}" xyaxes="{_look_at(tp["pos"], tp["target"])}"
             fovy="{tp["fovy"]:g}"/>
-    <camera name="top_down" pos="{_f(td["pos"])}" xyaxes="1 0 0 0 1 0" fovy="{td["fovy"]:g}"/>
-    <body name="table" pos="{_f((tx, ty, -hz))}">
-      <geom name="table_top" type="box" size="{_f(TABLE_HALF)}" rgba="{_rgba(s.table_rgb)}" contype="2"
+    <camera name="top_down" pos="{numbers(td["pos"])}" xyaxes="1 0 0 0 1 0" fovy="{td["fovy"]:g}"/>
+    <body name="table" pos="{numbers((tx, ty, -hz))}">
+      <geom name="table_top" type="box" size="{numbers(TABLE_HALF)}" rgba="{rgba(s.table_rgb)}" contype="2"
             conaffinity="1"/>
 {legs}
     </body>
@@ -228,7 +219,21 @@ def l1(a: np.ndarray, b: np.ndarray) -> float:
     return abs(float(a[0]) - float(b[0])) + abs(float(a[1]) - float(b[1]))
 
 
-class StatePusherEnv(ViewsEnv):
+def pusher_state(out: np.ndarray, effector: np.ndarray, puck: np.ndarray, goal: np.ndarray) -> float:
+    """Write the Pusher's observation (the table in :class:`StatePusherEnv`) into ``out`` (7,) float32; returns its
+    distance (puck to goal, L1).
+
+    From the ``effector``'s position (3,) and the ``puck``'s and the ``goal``'s (xy read): RLV's state, then the
+    goal. The env observes with it; the hand demonstrator records its states with it (the palm centre at the
+    effector's height for the effector).
+    """
+    out[0:3] = effector
+    out[3:5] = puck[:2]
+    out[5:7] = goal[:2]
+    return l1(puck, goal)
+
+
+class StatePusherEnv(MujocoTaskEnv):
     """State Pusher: push a puck to within 3 cm (L1) of a randomised goal with a planar end effector.
 
     ## Description
@@ -337,18 +342,20 @@ class StatePusherEnv(ViewsEnv):
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": int(round(1 / CONTROL_DT))}
-    views: tuple[str, ...] = ("third_person", "top_down")
-    objects: tuple[str, ...] = ("effector", "puck", "goal")
+    views: ClassVar[tuple[str, ...]] = ("third_person", "top_down")
+    objects: ClassVar[tuple[str, ...]] = ("effector", "puck", "goal")
+    env_name: ClassVar[str] = "StatePusher"
+    action_dim: ClassVar[int] = 2
+    obs_dim: ClassVar[int] = 7
+    n_substeps: ClassVar[int] = N_SUBSTEPS
+    success_distance: ClassVar[float] = SUCCESS_L1
+    goal_marker_z: ClassVar[float] = 0.0
 
     def __init__(self, render_mode: str | None = None, frame_views: Sequence[str] = (), image_size: int = 84):
-        self._init_views(render_mode, frame_views, image_size)
-        self.model = mujoco.MjModel.from_xml_string(build_pusher_xml())
-        self.data = mujoco.MjData(self.model)
+        super().__init__(render_mode, frame_views, image_size)
         m = self.model
-        self.control_dt = CONTROL_DT
         self._effector = m.body("effector").id
         self._hand_qadr = int(m.jnt_qposadr[m.joint("effector_x").id])
-        self._goal = int(m.body("goal").mocapid[0])
         self._puck_body = m.body("puck").id
         self._puck_geom = m.geom("puck_geom").id
         self._puck_corners = local_box_corners(m, self._puck_geom)
@@ -356,40 +363,18 @@ class StatePusherEnv(ViewsEnv):
         # The effector box: an axis-aligned cube around the tip's centre (the effector never turns).
         self._tip_corners = cube_corners(np.zeros(3), EFFECTOR_BOX_HALF)
         self._corners = np.zeros((16, 3))
-        self._goal_geom = m.geom("goal_marker").id
-        joint = m.joint("puck_joint").id
-        self._puck_qadr = int(m.jnt_qposadr[joint])
-        self._puck_dadr = int(m.jnt_dofadr[joint])
-        self._views = ViewRenderer(m)
-        mujoco.mj_forward(m, self.data)
-        self._projector = Projector(m, "third_person")
-        self._projector.update(self.data)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(7,), dtype=np.float32)
-        self._obs = np.zeros(7, dtype=np.float32)
-        self._goal_box = np.zeros(4, dtype=np.float32)
-        self._distance = self._distance_l2 = 0.0
-        self._success = self._ended = False
-        self._end_reason = ""
-        self._last_info: dict[str, Any] = {}
+        self._puck_qadr = int(m.jnt_qposadr[m.joint("puck_joint").id])
+        self._distance_l2 = 0.0
 
-    # --- gymnasium API ---------------------------------------------------------------------------
+    # --- hooks -----------------------------------------------------------------------------------
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
-        options = options or {}
-        rng = self.np_random
-        puck = np.array([rng.uniform(*PUCK_START_X), PUCK_START_Y])
-        goal = rng.uniform(GOAL_LOW, GOAL_HIGH)
-        hand = HAND_START.copy()
-        for key, name in (("puck_xy", "puck"), ("goal_xy", "goal"), ("hand_xy", "hand")):
-            if options.get(key) is not None:
-                value = np.asarray(options[key], dtype=np.float64)
-                if value.shape != (2,) or not np.all(np.isfinite(value)):
-                    raise ValueError(f"{key} must be two finite numbers (x, y), got {options[key]!r}")
-                puck, goal, hand = (value, goal, hand) if name == "puck" else (
-                    (puck, value, hand) if name == "goal" else (puck, goal, value))
+    def _scene_xml(self) -> str:
+        return build_pusher_xml()
+
+    def _place(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
+        puck = option_vector(options, "puck_xy", 2, np.array([rng.uniform(*PUCK_START_X), PUCK_START_Y]))
+        goal = option_vector(options, "goal_xy", 2, rng.uniform(GOAL_LOW, GOAL_HIGH))
+        hand = option_vector(options, "hand_xy", 2, HAND_START.copy())
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.qpos[self._hand_qadr:self._hand_qadr + 2] = hand
@@ -398,35 +383,34 @@ class StatePusherEnv(ViewsEnv):
         d.qpos[self._puck_qadr:self._puck_qadr + 7] = (puck[0], puck[1], PUCK_HALF_HEIGHT, 1.0, 0.0, 0.0, 0.0)
         mujoco.mj_forward(m, d)
         mujoco.mj_step(m, d, RESET_STEPS)
-        self._ended = False
-        self._goal_box = self._projector.box(geom_box_corners(m, d, self._goal_geom, min_z=0.0))
-        obs = self._observe()
-        self._success = self._distance < SUCCESS_L1
-        return obs, self._info(0.0)
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        ax, ay = self._check_action(action)
-        m, d = self.model, self.data
-        ctrl = d.ctrl
+    def _act(self, action: np.ndarray) -> None:
+        """Move the servos' target by the action, clipped to the hand box (as multiworld clips its mocap target)."""
+        ax, ay = action.tolist()
+        ctrl = self.data.ctrl
         # Python floats: this runs every step, and numpy calls on 2-vectors cost more than the arithmetic.
         ctrl[0] = min(max(ctrl[0].item() + ax * ACTION_SCALE, HAND_LOW[0]), HAND_HIGH[0])
         ctrl[1] = min(max(ctrl[1].item() + ay * ACTION_SCALE, HAND_LOW[1]), HAND_HIGH[1])
-        time_expected = d.time + N_SUBSTEPS * TIMESTEP
-        mujoco.mj_step(m, d, N_SUBSTEPS)
-        reason = unstable_reason(d, time_expected, TIMESTEP)
-        if reason is not None:
-            self._ended, self._end_reason = True, reason
-            info = dict(self._last_info)
-            reward = 1.0 if self._distance < SUCCESS_L1 else 0.0
-            info.update(env_reward=reward, unstable=True, unstable_reason=reason)
-            return self._obs.copy(), reward, False, True, info
-        obs = self._observe()
-        indicator = self._distance < SUCCESS_L1
-        self._success = self._success or indicator
-        reward = 1.0 if indicator else 0.0
-        return obs, reward, False, False, self._info(reward)
+        mujoco.mj_step(self.model, self.data, N_SUBSTEPS)
 
-    # --- task helpers ----------------------------------------------------------------------------
+    def _observe(self) -> np.ndarray:
+        d = self.data
+        puck, goal = d.xpos[self._puck_body], d.mocap_pos[self._goal]
+        self._distance = pusher_state(self._obs, d.xpos[self._effector], puck, goal)
+        self._distance_l2 = math.hypot(puck[0].item() - goal[0].item(), puck[1].item() - goal[1].item())
+        return self._obs.copy()
+
+    def _reward(self, action: np.ndarray) -> float:
+        return 1.0 if self._distance < SUCCESS_L1 else 0.0
+
+    def _task_info(self) -> dict[str, Any]:
+        dist = self._distance
+        return {
+            "indicator": dist < SUCCESS_L1,
+            "distance_l2": self._distance_l2,
+            "success_05": dist < LOGGED_L1[0],
+            "success_15": dist < LOGGED_L1[1],
+        }
 
     def boxes(self) -> np.ndarray:
         """(3, 4) float32 boxes of ("effector", "puck", "goal") in the third-person image (normalised)."""
@@ -442,15 +426,11 @@ class StatePusherEnv(ViewsEnv):
         out[2] = self._goal_box
         return out
 
-    def set_goal(self, xy: Sequence[float]) -> None:
-        """Move the goal marker to ``xy`` (the next step's distance and boxes use it)."""
-        xy = np.asarray(xy, dtype=np.float64)
-        self.data.mocap_pos[self._goal] = (xy[0], xy[1], 0.0)
-        mujoco.mj_kinematics(self.model, self.data)
-        self._goal_box = self._projector.box(geom_box_corners(self.model, self.data, self._goal_geom, min_z=0.0))
+    # --- task helpers ----------------------------------------------------------------------------
 
     @property
     def puck_pos(self) -> np.ndarray:
+        """World position (3,) of the puck's centre."""
         return self.data.xpos[self._puck_body].copy()
 
     @property
@@ -462,64 +442,6 @@ class StatePusherEnv(ViewsEnv):
     def target_pos(self) -> np.ndarray:
         """The (2,) xy target the effector's servos hold it at (moved by the actions)."""
         return self.data.ctrl[:2].copy()
-
-    @property
-    def goal_pos(self) -> np.ndarray:
-        return self.data.mocap_pos[self._goal].copy()
-
-    # --- internals -------------------------------------------------------------------------------
-
-    def _check_action(self, action: np.ndarray) -> tuple[float, float]:
-        if self._ended:
-            raise RuntimeError("StatePusher episode ended because the simulation went unstable "
-                               f"({self._end_reason}); call reset() before stepping again")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise ShapeError(f"StatePusher action must have shape (2,) (dx, dy), got shape {a.shape}")
-        ax, ay = a.tolist()
-        if not (math.isfinite(ax) and math.isfinite(ay)):
-            raise ValueError(f"StatePusher action contains NaN or inf: {a.tolist()}; actions must be finite")
-        return min(max(ax, -1.0), 1.0), min(max(ay, -1.0), 1.0)
-
-    def _observe(self) -> np.ndarray:
-        d = self.data
-        hand = d.xpos[self._effector]
-        puck = d.xpos[self._puck_body]
-        goal = d.mocap_pos[self._goal]
-        px, py = puck[0].item(), puck[1].item()
-        gx, gy = goal[0].item(), goal[1].item()
-        self._distance = abs(px - gx) + abs(py - gy)
-        self._distance_l2 = math.hypot(px - gx, py - gy)
-        o = self._obs
-        o[0:3] = hand
-        o[3:5] = puck[:2]
-        o[5:7] = goal[:2]
-        return o.copy()
-
-    def _info(self, reward: float) -> dict[str, Any]:
-        dist = self._distance
-        info = {
-            "success": self._success,
-            "is_success": self._success,
-            "score": 1.0 if self._success else 0.0,
-            "env_reward": reward,
-            "indicator": dist < SUCCESS_L1,
-            "distance": dist,
-            "distance_l2": self._distance_l2,
-            "success_05": dist < LOGGED_L1[0],
-            "success_15": dist < LOGGED_L1[1],
-            "unstable": False,
-            "boxes": self.boxes(),
-        }
-        if self.frame_views:
-            info["frames"] = self._views.render(self.data, self.frame_views, self.image_size)
-        self._last_info = info
-        return info
-
-
-def make_state_pusher_env(**kwargs: Any) -> gym.Env:
-    """A :class:`StatePusherEnv` in its 100-step ``TimeLimit`` (what ``StatePusherTask.make_env`` returns)."""
-    return TimeLimit(StatePusherEnv(**kwargs), max_episode_steps=EPISODE_STEPS)
 
 
 # --- scripted expert ---------------------------------------------------------------------------
@@ -547,8 +469,7 @@ class StatePusherExpert:
         self._env: Any = None
 
     def reset(self, env: gym.Env | None = None) -> None:
-        inner = getattr(env, "unwrapped", None)
-        self._env = inner if hasattr(inner, "target_pos") else None
+        self._env = unwrapped_with(env, "target_pos")
         self._pushing = False
         self._side = 0.0
 
@@ -610,16 +531,6 @@ def _segment_near(p: np.ndarray, q: np.ndarray, c: np.ndarray, r: float) -> bool
 # --- demonstrators -----------------------------------------------------------------------------
 
 
-def _states(hand: np.ndarray, puck: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    T = len(hand)
-    states = np.zeros((T, 7), dtype=np.float32)
-    states[:, 0:2] = hand[:, :2]
-    states[:, 2] = HAND_Z
-    states[:, 3:5] = puck
-    states[:, 5:7] = goal
-    return states
-
-
 def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 84,
                      spec: str = "mujoco/state-pusher:effector:standard") -> Trajectory:
     """One human-hand demonstration (robot-free scene, visuals and motion drawn from ``seed``).
@@ -628,11 +539,13 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
     skin tone and sleeve. The puck is kinematic: it moves with the hand while pushed.
     """
     rng = np.random.default_rng(seed)
-    hand_style, meta = draw_style(rng, goal=True, object_colour=True)
+    look, meta = draw_look(rng, goal_shapes=GOAL_MARKER_SHAPES, object_colour=True)
+    # The marker's shape is drawn once more, and this draw decides it (the first comes from when the Pusher
+    # borrowed the xArm's markers); kept, because the demos' bytes are fixed by their seeds.
     shape = GOAL_MARKER_SHAPES[int(rng.integers(len(GOAL_MARKER_SHAPES)))]
-    style = PusherStyle(goal_shape=shape, goal_rgb=hand_style.goal_rgb, puck_rgb=hand_style.object_rgb,
-                        table_rgb=hand_style.table_rgb, light_diffuse=hand_style.light_diffuse,
-                        light_dir=hand_style.light_dir, hand=hand_style)
+    style = PusherStyle(goal_shape=shape, goal_rgb=look.goal_rgb, puck_rgb=look.object_rgb, table_rgb=look.table_rgb,
+                        light_diffuse=look.light_diffuse, light_dir=look.light_dir, skin_rgb=look.skin_rgb,
+                        sleeve_rgb=look.sleeve_rgb)
     meta.update(goal_shape=shape, goal_marker=f"{meta['goal_colour']}_{shape}")
     steps = demo_steps(rng, *DEMO_SECONDS, CONTROL_DT)
     puck0 = np.array([rng.uniform(*PUCK_START_X), PUCK_START_Y])
@@ -643,35 +556,28 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
     palm, puck, puck_yaw = path["palm"], path["obj_xy"], path["obj_yaw"]
     T = len(palm)
 
-    scene = HandScene(hand_style, task="pusher", xml=build_pusher_xml(style, agent="hand"))
-    try:
-        boxes = np.empty((T, 3, 4), dtype=np.float32)
-        frames = np.empty((T, len(views), image_size, image_size, 3), dtype=np.uint8) if views \
-            else empty_frames(T, image_size)
-        scene.set_body("goal", np.array([goal[0], goal[1], 0.0]))
-        for t in range(T):
-            scene.set_body("hand", palm[t], yaw_quat(path["hand_yaw"][t]))
-            scene.set_body("puck", np.array([puck[t, 0], puck[t, 1], PUCK_HALF_HEIGHT]), z_quat(puck_yaw[t]))
-            scene.forward()
-            boxes[t, 0] = scene.effector_box(EFFECTOR_BOX_HALF)
-            boxes[t, 1] = scene.geom_box("puck_geom")
-            if t == 0:
-                goal_box = scene.geom_box("goal_marker", min_z=0.0)
-            boxes[t, 2] = goal_box
-            if views:
-                frames[t] = scene.render_views(views, image_size)
-    finally:
-        scene.close()
+    scene = HandScene(build_pusher_xml(style, agent="hand"))
+    scene.set_body("goal", np.array([goal[0], goal[1], 0.0]))
+    scene.forward(cameras=False)  # both cameras are world-fixed
+    goal_box = scene.geom_box("goal_marker", min_z=0.0)
 
-    d = np.array([l1(p, goal) for p in puck])
+    def pose(t: int) -> np.ndarray:
+        scene.set_body("hand", palm[t], yaw_quat(path["hand_yaw"][t]))
+        scene.set_body("puck", np.array([puck[t, 0], puck[t, 1], PUCK_HALF_HEIGHT]), z_quat(puck_yaw[t]))
+        scene.forward(cameras=False)
+        return np.stack([scene.effector_box(EFFECTOR_BOX_HALF), scene.geom_box("puck_geom"), goal_box])
+
+    boxes, frames = scene.record(T, pose, views, image_size)
+    effector = np.column_stack([palm[:, :2], np.full(T, HAND_Z)])  # the palm centre at the effector's height
+    states = np.zeros((T, StatePusherEnv.obs_dim), dtype=np.float32)
+    d = np.array([pusher_state(states[t], effector[t], puck[t], goal) for t in range(T)])
     indicator = d < SUCCESS_L1
     success = np.maximum.accumulate(indicator)
     actions = np.clip(np.diff(palm[:, :2], axis=0) / ACTION_SCALE, -1.0, 1.0).astype(np.float32)
     meta.update({"duration_s": round(T * CONTROL_DT, 4), "fps": round(1 / CONTROL_DT), "goal_xy": rounded(goal),
                  "puck_xy": rounded(puck0), "push_edge": path["edge"], "scene": "hand"})
-    return Trajectory(frames=frames, boxes=boxes, states=_states(palm, puck, goal), actions=actions,
-                      env_rewards=indicator[1:].astype(np.float32), scores=success.astype(np.float32),
-                      success=bool(success[-1]), spec=spec, demonstrator="hand", seed=int(seed), meta=meta)
+    return hand_trajectory(frames, boxes, states, actions, indicator[1:].astype(np.float32), success, spec=spec,
+                           seed=seed, meta=meta)
 
 
 def record_effector_demo(env: StatePusherEnv, seed: int, views: tuple[str, ...] = (), image_size: int = 84,
@@ -706,7 +612,7 @@ class StatePusherTask(MujocoTask):
     full_demo_count = 198
     """GraphIRL trains on RLV's human pushing videos, "similar to Push" (appendix G): Push's 198."""
     episode_steps = EPISODE_STEPS
-    gym_name = GYM_ID
+    gym_name = "irlbench/StatePusher-v0"
     env_class = StatePusherEnv
     expert_class = StatePusherExpert
     record_hand = staticmethod(record_hand_demo)

@@ -1,18 +1,10 @@
-"""xArm tabletop tasks: GraphIRL's Reach, Push and Peg in Box.
+"""xArm tabletop tasks: GraphIRL's Reach, Push and Peg in Box, on the shared MuJoCo base (``irlbench.tasks.mujoco``).
 
-Modules: ``scene`` (the MJCF builder, one per task's objects), ``kinematics`` (IK for resets),
-``camera`` (projection to normalised image boxes), ``render`` (offscreen views, and the envs'
-shared camera side :class:`~irlbench.tasks.xarm.render.ViewsEnv`), ``hand`` (the robot-free human-hand
-scene and the demonstrators' scripted motion), ``task`` (the Task wrapper and the robot
-demonstrators' recording loop every MuJoCo task shares), ``reach``, ``push`` (also the contact
-tasks' shared :class:`~irlbench.tasks.xarm.push.ArmTaskEnv`) and ``peg_in_box`` (env, expert,
-demonstrators, task each). Importing this package loads nothing heavy; the task modules import MuJoCo.
+Modules: ``scene`` (the MJCF builder, robot and hand scenes of each task's objects), ``kinematics`` (IK for
+resets), ``arm`` (the reference's arm setup, the mocap-driven arm env :class:`~irlbench.tasks.xarm.arm.XArmEnv`
+and the robot demonstrator the contact tasks share), and one module per task, each with its observation layout,
+env, expert, demonstrators and task object: ``reach``, ``push``, ``peg_in_box``. The task modules import the
+shared modules, never each other. Importing this package loads nothing heavy; the task modules import MuJoCo.
 """
 
-import os
-import sys
-
-if sys.platform.startswith("linux"):
-    # MuJoCo picks its GL backend once, at import; without one set, offscreen rendering fails on the
-    # headless machines we run on. EGL works there with no extra packages. A user's choice wins.
-    os.environ.setdefault("MUJOCO_GL", "egl")
+import irlbench.tasks.mujoco  # noqa: F401 - sets MuJoCo's GL backend before a task module imports mujoco

@@ -1,9 +1,9 @@
 """xArm Peg in Box: lower a peg hanging from the gripper into an open box (GraphIRL's Peg in Box, spec §6.5).
 
-This module holds the RL env (:class:`PegInBoxEnv`), the scripted expert (:class:`PegInBoxExpert`),
-the demonstrators (``hand``: a human-like hand placing one of four objects into the box in a
-robot-free scene with varied visuals; ``xarm``: the expert on the robot) and the task object
-(:class:`PegInBoxTask`). The arm machinery is Push's :class:`~irlbench.tasks.xarm.push.ArmTaskEnv`.
+This module holds the observation layout (:func:`peg_in_box_state`), the RL env (:class:`PegInBoxEnv`), the
+scripted expert (:class:`PegInBoxExpert`), the demonstrators (``hand``: a human-like hand placing one of four
+objects into the box in a robot-free scene with varied visuals; ``xarm``: the expert on the robot) and the task
+object (:class:`PegInBoxTask`).
 """
 
 from __future__ import annotations
@@ -15,12 +15,14 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import mujoco
 import numpy as np
-from gymnasium.wrappers import TimeLimit
 from irlbench.tasks.demos import Trajectory
-from irlbench.tasks.xarm.camera import geom_box_corners, local_box_corners
-from irlbench.tasks.xarm.hand import HandScene, _segment, demo_steps, draw_style, rounded, yaw_quat, z_quat
-from irlbench.tasks.xarm.push import ArmTaskEnv, record_robot_demo
-from irlbench.tasks.xarm.reach import (
+from irlbench.tasks.mujoco.camera import geom_box_corners, local_box_corners
+from irlbench.tasks.mujoco.env import finite_vector, option_vector, unwrapped_with
+from irlbench.tasks.mujoco.hand import HandScene, draw_look, yaw_quat, z_quat
+from irlbench.tasks.mujoco.motion import demo_steps, per_step_motion, segment
+from irlbench.tasks.mujoco.recording import hand_trajectory, rounded
+from irlbench.tasks.mujoco.task import MujocoTask
+from irlbench.tasks.xarm.arm import (
     ACTION_SCALE,
     RESET_STEPS,
     START_CENTRE,
@@ -28,6 +30,8 @@ from irlbench.tasks.xarm.reach import (
     START_LOW,
     WORKSPACE_HIGH,
     WORKSPACE_LOW,
+    XArmEnv,
+    record_robot_demo,
 )
 from irlbench.tasks.xarm.scene import (
     BOX_BASE_Z,
@@ -40,14 +44,15 @@ from irlbench.tasks.xarm.scene import (
     PEG_BELOW_GRASP,
     PEG_HALF_HEIGHT,
     PEG_SHAPES,
+    SceneOptions,
+    SceneStyle,
+    build_scene_xml,
 )
-from irlbench.tasks.xarm.task import MujocoTask, empty_frames
 
-GYM_ID = "irlbench/XArmPegInBox-v0"
 EPISODE_STEPS = 50
 
 # Reference constants (spec §6.1, §6.5).
-MOCAP_Z = 0.69603332 + 0.1 + 0.17
+START_MOCAP_Z = 0.69603332 + 0.1 + 0.17
 """Start height of the mocap (link7) target; the tool-centre point is 0.172 below it (z = 0.794)."""
 START_Z_RANGE = 0.05
 WORKSPACE_XYZ_LOW = np.array([WORKSPACE_LOW[0], WORKSPACE_LOW[1], 0.6])
@@ -90,6 +95,31 @@ def distance3(a: np.ndarray, b: np.ndarray) -> float:
                      + (round(az, 4) - round(bz, 4)) ** 2)
 
 
+def peg_in_box_state(out: np.ndarray, tcp: np.ndarray, tcp_step: np.ndarray, goal: np.ndarray, peg: np.ndarray,
+                     peg_quat: np.ndarray, peg_step: np.ndarray, peg_spin: np.ndarray, finger: float) -> float:
+    """Write Peg in Box's observation (the table in :class:`PegInBoxEnv`) into ``out`` (26,) float32; returns its
+    distance (peg to goal, 3-D).
+
+    From the tool-centre point ``tcp`` and its motion over one step ``tcp_step`` (velocity x dt), the ``goal``,
+    the ``peg``'s centre, orientation quaternion, motion over one step and rotation over one step (angular
+    velocity x dt), and the left finger's driver angle. The env observes with it; the hand demonstrator records
+    its states with it (the palm centre for the tool-centre point, the held object for the peg).
+    """
+    distance = distance3(peg, goal)
+    out[0:3] = tcp
+    out[3:6] = tcp_step
+    out[6:9] = goal
+    out[9:12] = peg
+    out[12:16] = peg_quat
+    out[16:19] = peg_step
+    out[19:22] = peg_spin
+    out[22] = distance3(tcp, goal)
+    out[23] = distance
+    out[24] = distance3(tcp, peg)
+    out[25] = finger
+    return distance
+
+
 def peg_reward(d_xy: float, d_xyz: float, action: np.ndarray) -> float:
     """Env reward ``-|a|^2 - 4 d_xy + [d_xy <= 0.05] (10 - 20 d_xyz)`` (spec §6.5; not rounded)."""
     a2 = float(action[0] * action[0] + action[1] * action[1] + action[2] * action[2])
@@ -97,7 +127,7 @@ def peg_reward(d_xy: float, d_xyz: float, action: np.ndarray) -> float:
     return -a2 - 4.0 * d_xy + bonus
 
 
-class PegInBoxEnv(ArmTaskEnv):
+class PegInBoxEnv(XArmEnv):
     """xArm7 Peg in Box: bring a peg hanging from the gripper within 8 cm (3-D) of the inside of a box.
 
     ## Description
@@ -231,11 +261,12 @@ class PegInBoxEnv(ArmTaskEnv):
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
-    objects: tuple[str, ...] = ("peg", "box")
+    objects: ClassVar[tuple[str, ...]] = ("peg", "box")
     env_name: ClassVar[str] = "XArmPegInBox"
     scene_task: ClassVar[str] = "peg"
     action_dim: ClassVar[int] = 3
     obs_dim: ClassVar[int] = 26
+    success_distance: ClassVar[float] = SUCCESS_DISTANCE
     workspace_low: ClassVar[np.ndarray] = WORKSPACE_XYZ_LOW
     workspace_high: ClassVar[np.ndarray] = WORKSPACE_XYZ_HIGH
 
@@ -255,21 +286,16 @@ class PegInBoxEnv(ArmTaskEnv):
         self._peg_vel = np.zeros(6)
         self._force = np.zeros(6)
         self._box_box = np.zeros(4, dtype=np.float32)
-        self._distance = self._distance_xy = 0.0
+        self._distance_xy = 0.0
         self._table_contact, self._table_force, self._table_collision = False, 0.0, False
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
-        options = options or {}
-        rng = self.np_random
-        start = np.array([*(START_CENTRE + rng.uniform(START_LOW, START_HIGH)),
-                          MOCAP_Z + rng.uniform(-START_Z_RANGE, START_Z_RANGE)])
-        box = BOX_CENTRE + rng.uniform(BOX_LOW, BOX_HIGH)
-        if options.get("start_xyz") is not None:
-            start = self._vec(options["start_xyz"], 3, "start_xyz")
-        if options.get("box_xy") is not None:
-            box = self._vec(options["box_xy"], 2, "box_xy")
+    # --- hooks -----------------------------------------------------------------------------------
+
+    def _place(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
+        drawn_start = np.array([*(START_CENTRE + rng.uniform(START_LOW, START_HIGH)),
+                                START_MOCAP_Z + rng.uniform(-START_Z_RANGE, START_Z_RANGE)])
+        start = option_vector(options, "start_xyz", 3, drawn_start)
+        box = option_vector(options, "box_xy", 2, BOX_CENTRE + rng.uniform(BOX_LOW, BOX_HIGH))
         self._reset_arm(start)
         m, d = self.model, self.data
         d.mocap_pos[self._box] = (box[0], box[1], BOX_BASE_Z)
@@ -277,23 +303,35 @@ class PegInBoxEnv(ArmTaskEnv):
         mujoco.mj_step(m, d, RESET_STEPS)
         self._box_box = self._walls_box()
         self._table_collision = False
-        obs = self._observe()
-        self._success = self._distance < SUCCESS_DISTANCE
-        return obs, self._info(0.0)
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        a = self._check_action(action)
-        self._move_target(a)
-        unstable = self._advance()
-        if unstable is not None:
-            return self._end_unstable(unstable, peg_reward(self._distance_xy, self._distance, a))
-        obs = self._observe()
-        if self._distance < SUCCESS_DISTANCE:
-            self._success = True
-        reward = peg_reward(self._distance_xy, self._distance, a)
-        return obs, reward, False, False, self._info(reward)
+    def _observe(self) -> np.ndarray:
+        m, d = self.model, self.data
+        dt = self.control_dt
+        goal, peg = d.site_xpos[self._goal_site], d.site_xpos[self._peg_site]
+        tcp_step = self._tcp_velocity()[3:6] * dt
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self._peg_body, self._peg_vel, 0)
+        self._distance = peg_in_box_state(self._obs, d.site_xpos[self._grasp], tcp_step, goal, peg,
+                                          d.xquat[self._peg_body], self._peg_vel[3:6] * dt, self._peg_vel[0:3] * dt,
+                                          d.qpos[self._finger_qadr])
+        dx, dy = round(peg[0], 4) - round(goal[0], 4), round(peg[1], 4) - round(goal[1], 4)
+        self._distance_xy = math.hypot(dx, dy)
+        self._table_contact, self._table_force = self._table_contacts()
+        self._table_collision = self._table_collision or self._table_contact
+        return self._obs.copy()
 
-    # --- task helpers ----------------------------------------------------------------------------
+    def _reward(self, action: np.ndarray) -> float:
+        return peg_reward(self._distance_xy, self._distance, action)
+
+    def _task_info(self) -> dict[str, Any]:
+        dist = self._distance
+        return {
+            "distance_xy": self._distance_xy,
+            "success_05": dist < LOGGED_DISTANCES[0],
+            "success_15": dist < LOGGED_DISTANCES[1],
+            "table_contact": self._table_contact,
+            "table_force": self._table_force,
+            "table_collision": self._table_collision,
+        }
 
     def boxes(self) -> np.ndarray:
         """(2, 4) float32 boxes of ("peg", "box") in the third-person image (normalised)."""
@@ -302,19 +340,23 @@ class PegInBoxEnv(ArmTaskEnv):
         out[1] = self._box_box
         return out
 
+    # --- task helpers ----------------------------------------------------------------------------
+
     def set_box(self, xyz: Sequence[float]) -> None:
         """Move the box so its origin is at ``xyz`` (the goal is ``xyz + (0, 0.075, -0.035)``)."""
-        xyz = self._vec(xyz, 3, "box xyz")
+        xyz = finite_vector(xyz, 3, "box xyz")
         self.data.mocap_pos[self._box] = xyz
         mujoco.mj_kinematics(self.model, self.data)
         self._box_box = self._walls_box()
 
     @property
     def goal_pos(self) -> np.ndarray:
+        """World position (3,) of the goal: the centre of the box's floor."""
         return self.data.site_xpos[self._goal_site].copy()
 
     @property
     def peg_pos(self) -> np.ndarray:
+        """World position (3,) of the peg's centre."""
         return self.data.site_xpos[self._peg_site].copy()
 
     # --- internals -------------------------------------------------------------------------------
@@ -342,52 +384,6 @@ class PegInBoxEnv(ArmTaskEnv):
             mujoco.mj_contactForce(m, d, int(i), self._force)
             force += float(self._force[0])
         return bool(outside.any()), force
-
-    def _observe(self) -> np.ndarray:
-        m, d = self.model, self.data
-        dt = self.control_dt
-        grasp = d.site_xpos[self._grasp]
-        goal = d.site_xpos[self._goal_site]
-        peg = d.site_xpos[self._peg_site]
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._grasp, self._vel, 0)
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self._peg_body, self._peg_vel, 0)
-        self._distance = distance3(peg, goal)
-        dx, dy = round(peg[0], 4) - round(goal[0], 4), round(peg[1], 4) - round(goal[1], 4)
-        self._distance_xy = math.hypot(dx, dy)
-        self._table_contact, self._table_force = self._table_contacts()
-        self._table_collision = self._table_collision or self._table_contact
-        o = self._obs
-        o[0:3] = grasp
-        o[3:6] = self._vel[3:6] * dt
-        o[6:9] = goal
-        o[9:12] = peg
-        o[12:16] = d.xquat[self._peg_body]
-        o[16:19] = self._peg_vel[3:6] * dt
-        o[19:22] = self._peg_vel[0:3] * dt
-        o[22] = distance3(grasp, goal)
-        o[23] = self._distance
-        o[24] = distance3(grasp, peg)
-        o[25] = d.qpos[self._finger_qadr]
-        return o.copy()
-
-    def _info(self, reward: float) -> dict[str, Any]:
-        dist = self._distance
-        return self._finish_info({
-            "env_reward": reward,
-            "distance": dist,
-            "distance_xy": self._distance_xy,
-            "success_05": dist < LOGGED_DISTANCES[0],
-            "success_15": dist < LOGGED_DISTANCES[1],
-            "table_contact": self._table_contact,
-            "table_force": self._table_force,
-            "table_collision": self._table_collision,
-            "boxes": self.boxes(),
-        })
-
-
-def make_peg_in_box_env(**kwargs: Any) -> gym.Env:
-    """A :class:`PegInBoxEnv` in its 50-step ``TimeLimit`` (what ``PegInBoxTask.make_env`` returns)."""
-    return TimeLimit(PegInBoxEnv(**kwargs), max_episode_steps=EPISODE_STEPS)
 
 
 # --- scripted expert ---------------------------------------------------------------------------
@@ -417,8 +413,7 @@ class PegInBoxExpert:
         self._descending = False
 
     def reset(self, env: gym.Env | None = None) -> None:
-        inner = getattr(env, "unwrapped", None)
-        self._env = inner if hasattr(inner, "mocap_pos") else None
+        self._env = unwrapped_with(env, "mocap_pos")
         self._v = np.zeros(3)
         self._descending = False
 
@@ -467,15 +462,16 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
     """One human-hand demonstration of Peg in Box (robot-free scene, visuals and motion drawn from ``seed``).
 
     Visual variation: one of the four objects (``PEG_OBJECTS``: shape and colour), the box's colour
-    (6), table tone, light, skin tone and sleeve. The hand carries the object over the box, lowers
+    (6), table tone, light, skin tone and sleeve (``draw_look``). The hand carries the object over the box, lowers
     it onto the floor, lets go and lifts away; the object is kinematic, held under the palm.
     """
     rng = np.random.default_rng(seed)
     shape = PEG_SHAPES[int(rng.integers(len(PEG_SHAPES)))]
     box_colour = list(BOX_COLOURS)[int(rng.integers(len(BOX_COLOURS)))]
-    style, meta = draw_style(rng, goal=False, peg_shape=shape, object_rgb=PEG_OBJECTS[shape],
-                             box_rgb=BOX_COLOURS[box_colour])
-    meta.update(object=f"{shape}", box_colour=box_colour)
+    look, meta = draw_look(rng)
+    style = SceneStyle.of_look(look, peg_shape=shape, object_rgb=PEG_OBJECTS[shape], box_rgb=BOX_COLOURS[box_colour])
+    meta.update(peg_shape=shape, object_rgb=rounded(style.object_rgb), box_rgb=rounded(style.box_rgb),
+                object=shape, box_colour=box_colour)
     dt = 0.02
     steps = demo_steps(rng, *DEMO_SECONDS, dt)
     half = PEG_HALF_HEIGHTS[shape]
@@ -499,8 +495,8 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
     lift = max(hover[2] - 0.5 * (start[2] + hover[2]), 0.0) + rng.uniform(0.0, 0.04)
     carried = np.concatenate([
         np.repeat(start[None], delay + 1, axis=0),
-        _segment(rng, start, hover, n_carry, lift=lift, bow=rng.uniform(-0.05, 0.05)),
-        _segment(rng, hover, rest, n_lower, wobble=0.001)])
+        segment(rng, start, hover, n_carry, lift=lift, bow=rng.uniform(-0.05, 0.05)),
+        segment(rng, hover, rest, n_lower, wobble=0.001)])
     released = len(carried)
     T = released + n_release + n_hold
     yaw0 = rng.uniform(-0.4, 0.4)
@@ -513,51 +509,37 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
     palm[:, 2] += grip_below
     # Let go: the hand draws back and up, uncovering the object.
     back = palm[released - 1] + np.array([*(-1.2 * ahead[released - 1]), rng.uniform(0.05, 0.09)])
-    palm[released:released + n_release] = _segment(rng, palm[released - 1], back, n_release, wobble=0.0)
+    palm[released:released + n_release] = segment(rng, palm[released - 1], back, n_release, wobble=0.0)
     palm[released + n_release:] = back
 
-    scene = HandScene(style, task="peg")
-    try:
-        boxes = np.empty((T, 2, 4), dtype=np.float32)
-        frames = np.empty((T, len(views), image_size, image_size, 3), dtype=np.uint8) if views \
-            else empty_frames(T, image_size)
-        scene.set_body("box", np.array([box[0], box[1], BOX_BASE_Z]))
-        for t in range(T):
-            scene.set_body("hand", palm[t], yaw_quat(hand_yaw[t]))
-            scene.set_body("peg", peg[t], z_quat(obj_yaw[t]))
-            scene.forward()
-            boxes[t, 0] = scene.geom_box("peg_geom")
-            if t == 0:
-                box_box = scene.geom_box(BOX_WALLS)
-            boxes[t, 1] = box_box
-            if views:
-                frames[t] = scene.render_views(views, image_size)
-    finally:
-        scene.close()
+    scene = HandScene(build_scene_xml(SceneOptions(agent="hand", style=style, task="peg")))
+    scene.set_body("box", np.array([box[0], box[1], BOX_BASE_Z]))
+    scene.forward(cameras=False)
+    box_box = scene.geom_box(BOX_WALLS)
 
-    d_pg = np.array([distance3(p, goal) for p in peg])
+    def pose(t: int) -> np.ndarray:
+        scene.set_body("hand", palm[t], yaw_quat(hand_yaw[t]))
+        scene.set_body("peg", peg[t], z_quat(obj_yaw[t]))
+        scene.forward(cameras=False)  # the egocentric camera stays put: see HandScene.forward
+        return np.stack([scene.geom_box("peg_geom"), box_box])
+
+    boxes, frames = scene.record(T, pose, views, image_size)
+    peg_quat = np.zeros((T, 4))
+    peg_quat[:, 0], peg_quat[:, 3] = np.cos(obj_yaw / 2), np.sin(obj_yaw / 2)
+    peg_spin = np.zeros((T, 3))
+    peg_spin[:, 2] = per_step_motion(obj_yaw)
+    palm_motion, peg_motion = per_step_motion(palm), per_step_motion(peg)
+    states = np.zeros((T, PegInBoxEnv.obs_dim), dtype=np.float32)
+    d_pg = np.array([peg_in_box_state(states[t], palm[t], palm_motion[t], goal, peg[t], peg_quat[t], peg_motion[t],
+                                      peg_spin[t], 0.0) for t in range(T)])
     d_xy = np.hypot(*(np.round(peg[:, :2], 4) - np.round(goal[:2], 4)).T)
-    states = np.zeros((T, 26), dtype=np.float32)
-    states[:, 0:3] = palm
-    states[1:, 3:6] = np.diff(palm, axis=0)
-    states[:, 6:9] = goal
-    states[:, 9:12] = peg
-    states[:, 12] = np.cos(obj_yaw / 2)
-    states[:, 15] = np.sin(obj_yaw / 2)
-    states[1:, 16:19] = np.diff(peg, axis=0)
-    states[1:, 21] = np.diff(obj_yaw)
-    states[:, 22] = [distance3(p, goal) for p in palm]
-    states[:, 23] = d_pg
-    states[:, 24] = [distance3(p, q) for p, q in zip(palm, peg)]
     success = np.maximum.accumulate(d_pg < SUCCESS_DISTANCE)
-    actions = np.clip(np.diff(palm, axis=0) / ACTION_SCALE, -1.0, 1.0).astype(np.float32)
+    actions = np.clip(palm_motion[1:] / ACTION_SCALE, -1.0, 1.0).astype(np.float32)
     rewards = np.array([peg_reward(d_xy[t + 1], d_pg[t + 1], actions[t].astype(np.float64)) for t in range(T - 1)],
                        dtype=np.float32)
     meta.update({"duration_s": round(T * dt, 4), "fps": round(1 / dt), "box_xy": rounded(box),
                  "start_xyz": rounded(start), "scene": "hand"})
-    return Trajectory(frames=frames, boxes=boxes, states=states, actions=actions, env_rewards=rewards,
-                      scores=success.astype(np.float32), success=bool(success[-1]), spec=spec,
-                      demonstrator="hand", seed=int(seed), meta=meta)
+    return hand_trajectory(frames, boxes, states, actions, rewards, success, spec=spec, seed=seed, meta=meta)
 
 
 def record_xarm_demo(env: PegInBoxEnv, seed: int, views: tuple[str, ...] = (), image_size: int = 84,
@@ -584,7 +566,7 @@ class PegInBoxTask(MujocoTask):
     objects = ("peg", "box")
     full_demo_count = 162
     episode_steps = EPISODE_STEPS
-    gym_name = GYM_ID
+    gym_name = "irlbench/XArmPegInBox-v0"
     env_class = PegInBoxEnv
     expert_class = PegInBoxExpert
     record_hand = staticmethod(record_hand_demo)

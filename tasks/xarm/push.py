@@ -1,12 +1,8 @@
 """xArm Push: push a heavy 7 cm cube to a goal marker on the table (GraphIRL's Push, spec §6.4).
 
-This module holds the RL env (:class:`PushEnv`), the scripted expert (:class:`PushExpert`), the
-demonstrators (``hand``: a human-like hand pushing the cube in a robot-free scene with varied
-visuals; ``xarm``: the expert on the robot) and the task object (:class:`PushTask`). It also holds
-the machinery Push and Peg in Box share: :class:`ArmTaskEnv` (the mocap-driven arm with contacts,
-action checks, workspace limits, instability handling, boxes and views) and
-:func:`record_robot_demo` (their robot demonstrator's episode, on the loop of
-:func:`irlbench.tasks.xarm.task.record_expert_demo`).
+This module holds the observation layout (:func:`push_state`), the RL env (:class:`PushEnv`), the scripted
+expert (:class:`PushExpert`), the demonstrators (``hand``: a human-like hand pushing the cube in a robot-free
+scene with varied visuals; ``xarm``: the expert on the robot) and the task object (:class:`PushTask`).
 """
 
 from __future__ import annotations
@@ -18,15 +14,16 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import mujoco
 import numpy as np
-from gymnasium import spaces
-from gymnasium.wrappers import TimeLimit
 from irlbench.tasks.demos import Trajectory
-from irlbench.tasks.errors import ShapeError
-from irlbench.tasks.xarm.camera import Projector, geom_box_corners, local_box_corners
-from irlbench.tasks.xarm.hand import HandScene, demo_steps, draw_style, push_path, rounded, yaw_quat, z_quat
-from irlbench.tasks.xarm.kinematics import ArmIK
-from irlbench.tasks.xarm.reach import (
+from irlbench.tasks.mujoco.camera import local_box_corners
+from irlbench.tasks.mujoco.env import finite_vector, option_vector, unwrapped_with
+from irlbench.tasks.mujoco.hand import HandScene, draw_look, yaw_quat, z_quat
+from irlbench.tasks.mujoco.motion import demo_steps, per_step_motion, push_path
+from irlbench.tasks.mujoco.recording import hand_trajectory, rounded
+from irlbench.tasks.mujoco.task import MujocoTask
+from irlbench.tasks.xarm.arm import (
     ACTION_SCALE,
+    EFFECTOR_BOX_HALF,
     GOAL_CENTRE,
     GOAL_RANGE,
     MOCAP_Z,
@@ -36,25 +33,26 @@ from irlbench.tasks.xarm.reach import (
     START_LOW,
     WORKSPACE_HIGH,
     WORKSPACE_LOW,
+    XArmEnv,
+    distance_reward,
     goal_distance,
+    record_robot_demo,
 )
-from irlbench.tasks.xarm.render import ViewRenderer, ViewsEnv
 from irlbench.tasks.xarm.scene import (
     CUBE_HALF,
-    EE_QUAT,
+    GOAL_SHAPES,
     GRASP_OFFSET,
     N_SUBSTEPS,
     PUSHER_HALF,
     TABLE_TOP_Z,
     SceneOptions,
+    SceneStyle,
     build_scene_xml,
 )
-from irlbench.tasks.xarm.task import MujocoTask, empty_frames, record_expert_demo
 
-GYM_ID = "irlbench/XArmPush-v0"
 EPISODE_STEPS = 50
 
-# Reference constants (spec §6.4); the start, goal, workspace and action scale are Reach's.
+# Reference constants (spec §6.4); the start, goal, workspace and action scale are the arm's (``arm``).
 OBJECT_CENTRE = np.array([1.355, 0.3])
 OBJECT_LOW = np.array([-0.05, -0.2])
 OBJECT_HIGH = np.array([0.20, 0.2])
@@ -70,6 +68,11 @@ PUSH_STANDOFF = CUBE_HALF + 0.0205
 """Tool-centre point to cube centre when the pusher block touches a face of the unrotated cube."""
 REACH_Y = (WORKSPACE_LOW[1] - ACTION_SCALE, WORKSPACE_HIGH[1] + ACTION_SCALE)
 """The y range the target can reach: one step past the workspace limits."""
+
+# Demo lengths: the paper's Push demos are RLV's human videos, with no published lengths; we use
+# Reach's published range (1.76-9.23 s, mean 4.51 s), at the env's 25 Hz.
+DEMO_SECONDS = (1.76, 4.51, 9.23)
+DEMO_MAX_ROBOT_STEPS = 150
 
 
 def push_start_ok(start: np.ndarray, obj: np.ndarray, goal: np.ndarray) -> bool:
@@ -94,175 +97,32 @@ def push_start_ok(start: np.ndarray, obj: np.ndarray, goal: np.ndarray) -> bool:
         return False
     return True
 
-# Demo lengths: the paper's Push demos are RLV's human videos, with no published lengths; we use
-# Reach's published range (1.76-9.23 s, mean 4.51 s), at the env's 25 Hz.
-DEMO_SECONDS = (1.76, 4.51, 9.23)
-DEMO_MAX_ROBOT_STEPS = 150
 
-MAX_QVEL = 1e3
-"""A joint speed above this (m/s or rad/s) counts as a blow-up, even where MuJoCo has not flagged one."""
+def push_state(out: np.ndarray, tcp: np.ndarray, tcp_step: np.ndarray, goal: np.ndarray, cube: np.ndarray,
+               cube_quat: np.ndarray, cube_step: np.ndarray, cube_spin: np.ndarray) -> float:
+    """Write Push's observation (the table in :class:`PushEnv`) into ``out`` (20,) float32; returns its distance.
 
-
-def unstable_reason(data: mujoco.MjData, time_expected: float, timestep: float) -> str | None:
-    """Why the simulation went unstable in the steps that should have reached ``time_expected``, or None.
-
-    When MuJoCo finds NaN, inf or a value above 1e10 in qpos, qvel or qacc it warns
-    (mjWARN_BADQPOS/BADQVEL/BADQACC) and resets the state, time included: a clock behind
-    ``time_expected`` is that reset (one float comparison, cheaper than reading the warning counters).
+    From the tool-centre point ``tcp`` (xy read) and its motion over one step ``tcp_step`` (xy velocity x dt), the
+    ``goal`` and the ``cube`` (xy read), the cube's orientation quaternion, its xy motion over one step and its
+    rotation over one step about x and y (angular velocity x dt). The env observes with it; the hand
+    demonstrator records its states with it (the palm centre for the tool-centre point).
     """
-    if data.time < time_expected - 0.5 * timestep:
-        return ("MuJoCo found NaN, inf or a huge value in the state or accelerations (mjWARN_BADQPOS/"
-                "BADQVEL/BADQACC) and reset the simulation")
-    speed = float(np.max(np.abs(data.qvel))) if len(data.qvel) else 0.0
-    if not math.isfinite(speed) or speed > MAX_QVEL:
-        return f"a joint speed of {speed:.3g} exceeds {MAX_QVEL:g}"
-    return None
+    distance = goal_distance(cube, goal)
+    out[0:2] = tcp[:2]
+    out[2:4] = tcp_step
+    out[4:6] = goal[:2]
+    out[6:8] = cube[:2]
+    out[8:12] = cube_quat
+    out[12:14] = cube_step
+    out[14:16] = cube_spin
+    out[16] = goal_distance(tcp, goal)
+    out[17] = distance
+    out[18] = goal_distance(tcp, cube)
+    out[19] = 0.0  # the gripper angle: the fingers are rigid
+    return distance
 
 
-def push_reward(distance: float, action: np.ndarray) -> float:
-    """Env reward ``round(-3 d(obj, goal) - 0.5 |a|^2, 4)`` (spec §6.4)."""
-    return round(-3.0 * distance - 0.5 * float(action[0] * action[0] + action[1] * action[1]), 4)
-
-
-class ArmTaskEnv(ViewsEnv):
-    """Shared machinery of the xArm contact tasks (Push, Peg in Box); not an env by itself.
-
-    Subclasses set the class attributes, build their observation in ``_observe`` and their
-    ``info`` extras in ``_task_info``, and call :meth:`_advance` in ``step``.
-    """
-
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 25}
-    views: tuple[str, ...] = ("third_person", "first_person")
-    objects: tuple[str, ...] = ()
-    env_name: ClassVar[str] = "XArm"
-    scene_task: ClassVar[str] = "reach"
-    action_dim: ClassVar[int] = 2
-    obs_dim: ClassVar[int] = 0
-    workspace_low: ClassVar[np.ndarray] = WORKSPACE_LOW
-    workspace_high: ClassVar[np.ndarray] = WORKSPACE_HIGH
-
-    def __init__(self, render_mode: str | None = None, frame_views: Sequence[str] = (), image_size: int = 84):
-        self._init_views(render_mode, frame_views, image_size)
-        self.model = mujoco.MjModel.from_xml_string(build_scene_xml(SceneOptions(agent="xarm", task=self.scene_task)))
-        self.data = mujoco.MjData(self.model)
-        m = self.model
-        self.control_dt = float(m.opt.timestep) * N_SUBSTEPS
-        self._mocap = int(m.body("ee_mocap").mocapid[0])
-        self._grasp = m.site("grasp").id
-        self._ik = ArmIK(m)
-        self._views = ViewRenderer(m)
-        mujoco.mj_forward(m, self.data)
-        self._projector = Projector(m, "third_person")
-        self._projector.update(self.data)  # a world-fixed camera
-        self._vel = np.zeros(6)
-        self._obs = np.zeros(self.obs_dim, dtype=np.float32)
-        self._success = False
-        self._ended = False
-        self._end_reason = ""
-        self._last_info: dict[str, Any] = {}
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(self.action_dim,), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.obs_dim,), dtype=np.float32)
-
-    # --- helpers for subclasses ------------------------------------------------------------------
-
-    def _reset_arm(self, target: np.ndarray) -> None:
-        """Reset the simulation with link7 solved onto the mocap ``target`` (3,)."""
-        m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
-        self._ik.solve(d, target)
-        d.mocap_pos[self._mocap] = target
-        d.mocap_quat[self._mocap] = EE_QUAT
-        self._success = False
-        self._ended = False
-
-    def _check_action(self, action: np.ndarray) -> np.ndarray:
-        """The action as float64, clipped to [-1, 1]; NaN/inf and wrong shapes are errors."""
-        if self._ended:
-            raise RuntimeError(f"{self.env_name} episode ended because the simulation went unstable "
-                               f"({self._end_reason}); call reset() before stepping again")
-        a = np.asarray(action, dtype=np.float64)
-        n = self.action_dim
-        if a.shape != (n,):
-            want = "(dx, dy)" if n == 2 else "(dx, dy, dz)"
-            raise ShapeError(f"{self.env_name} action must have shape ({n},) {want}, got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{self.env_name} action contains NaN or inf: {a.tolist()}; actions must be finite")
-        return np.minimum(np.maximum(a, -1.0), 1.0)
-
-    def _move_target(self, a: np.ndarray) -> np.ndarray:
-        """Move the mocap target by ``a`` x 0.05 m, zeroing axes that would leave the workspace further.
-
-        x, y are tested on the target itself; z (xyz tasks) on the target's tool-centre height
-        (target z - 0.172), the point the reference's z limits refer to. Returns the previous target.
-        """
-        target = self.data.mocap_pos[self._mocap]
-        before = target.copy()
-        pos = before[: self.action_dim].copy()
-        if self.action_dim == 3:
-            pos[2] -= GRASP_OFFSET
-        blocked = ((pos < self.workspace_low) & (a < 0.0)) | ((pos > self.workspace_high) & (a > 0.0))
-        target[: self.action_dim] += np.where(blocked, 0.0, a) * ACTION_SCALE
-        return before
-
-    def _advance(self, before: np.ndarray | None = None) -> str | None:
-        """Run the step's 20 MuJoCo steps; returns why the simulation went unstable, or None.
-
-        The mocap target jumps to its new place (as Reach's); with ``before`` (the previous target)
-        the proxy ``pusher`` glides there from the previous one in 20 equal parts, one per substep
-        (a 17 kg cube hit by a pusher jumping centimetres at once is kicked and tips).
-        """
-        m, d = self.model, self.data
-        time_expected = d.time + N_SUBSTEPS * m.opt.timestep
-        if before is None:
-            mujoco.mj_step(m, d, N_SUBSTEPS)
-        else:
-            mp = d.mocap_pos
-            end = mp[self._mocap] + self._proxy_offset
-            inc = (end - (before + self._proxy_offset)) / N_SUBSTEPS
-            mp[self._proxy] = before + self._proxy_offset
-            for _ in range(N_SUBSTEPS):
-                mp[self._proxy] += inc
-                mujoco.mj_step(m, d)
-            mp[self._proxy] = end
-        return unstable_reason(d, time_expected, m.opt.timestep)
-
-    def _end_unstable(self, reason: str, reward: float) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """End the episode (truncated) with the last finite observation and ``info`` flagging why."""
-        self._ended, self._end_reason = True, reason
-        info = dict(self._last_info)
-        info.update(env_reward=reward, unstable=True, unstable_reason=reason)
-        return self._obs.copy(), reward, False, True, info
-
-    def _finish_info(self, info: dict[str, Any]) -> dict[str, Any]:
-        """Add the contract's common keys and the frames; remember it for an unstable step."""
-        info["success"] = self._success
-        info["is_success"] = self._success
-        info["score"] = 1.0 if self._success else 0.0
-        info["unstable"] = False
-        if self.frame_views:
-            info["frames"] = self._views.render(self.data, self.frame_views, self.image_size)
-        self._last_info = info
-        return info
-
-    @property
-    def effector_pos(self) -> np.ndarray:
-        """World position (3,) of the tool-centre point (site ``grasp``)."""
-        return self.data.site_xpos[self._grasp].copy()
-
-    @property
-    def mocap_pos(self) -> np.ndarray:
-        """World position (3,) of the mocap target of link7."""
-        return self.data.mocap_pos[self._mocap].copy()
-
-    @staticmethod
-    def _vec(value: Sequence[float], n: int, what: str) -> np.ndarray:
-        v = np.asarray(value, dtype=np.float64)
-        if v.shape != (n,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"{what} must be {n} finite numbers, got {value!r}")
-        return v
-
-
-class PushEnv(ArmTaskEnv):
+class PushEnv(XArmEnv):
     """xArm7 Push: push a heavy 7 cm cube to within 10 cm (xy) of a goal marker on the table.
 
     ## Description
@@ -393,18 +253,17 @@ class PushEnv(ArmTaskEnv):
     * v0: first version.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 25}
-    objects: tuple[str, ...] = ("effector", "object", "goal")
+    objects: ClassVar[tuple[str, ...]] = ("effector", "object", "goal")
     env_name: ClassVar[str] = "XArmPush"
     scene_task: ClassVar[str] = "push"
     action_dim: ClassVar[int] = 2
     obs_dim: ClassVar[int] = 20
+    success_distance: ClassVar[float] = SUCCESS_DISTANCE
+    goal_marker_z: ClassVar[float] = TABLE_TOP_Z
 
     def __init__(self, render_mode: str | None = None, frame_views: Sequence[str] = (), image_size: int = 84):
         super().__init__(render_mode, frame_views, image_size)
         m = self.model
-        self._goal = int(m.body("goal").mocapid[0])
-        self._goal_geom = m.geom("goal_marker").id
         self._obj_body = m.body("object").id
         self._obj_geom = m.geom("object_geom").id
         self._obj_corners = local_box_corners(m, self._obj_geom)
@@ -414,22 +273,14 @@ class PushEnv(ArmTaskEnv):
         self._obj_vel = np.zeros(6)
         self._proxy = int(m.body("pusher").mocapid[0])
         self._proxy_offset = np.array([0.0, 0.0, -GRASP_OFFSET])
-        self._goal_box = np.zeros(4, dtype=np.float32)
-        self._distance = 0.0
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
-        options = options or {}
-        rng = self.np_random
-        start = START_CENTRE + rng.uniform(START_LOW, START_HIGH)
-        goal = GOAL_CENTRE + rng.uniform(-GOAL_RANGE, GOAL_RANGE)
-        if options.get("start_xy") is not None:
-            start = self._vec(options["start_xy"], 2, "start_xy")
-        if options.get("goal_xy") is not None:
-            goal = self._vec(options["goal_xy"], 2, "goal_xy")
+    # --- hooks -----------------------------------------------------------------------------------
+
+    def _place(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
+        start = option_vector(options, "start_xy", 2, START_CENTRE + rng.uniform(START_LOW, START_HIGH))
+        goal = option_vector(options, "goal_xy", 2, GOAL_CENTRE + rng.uniform(-GOAL_RANGE, GOAL_RANGE))
         if options.get("object_xy") is not None:
-            obj = self._vec(options["object_xy"], 2, "object_xy")
+            obj = finite_vector(options["object_xy"], 2, "object_xy")
         else:
             for _ in range(1000):  # about half of the draws are accepted: this never runs out
                 obj = OBJECT_CENTRE + rng.uniform(OBJECT_LOW, OBJECT_HIGH)
@@ -445,45 +296,53 @@ class PushEnv(ArmTaskEnv):
         d.mocap_pos[self._goal] = (goal[0], goal[1], TABLE_TOP_Z)
         mujoco.mj_forward(m, d)
         mujoco.mj_step(m, d, RESET_STEPS)
-        self._goal_box = self._projector.box(geom_box_corners(m, d, self._goal_geom, min_z=TABLE_TOP_Z))
-        obs = self._observe()
-        self._success = self._distance < SUCCESS_DISTANCE
-        return obs, self._info(0.0)
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        a = self._check_action(action)
-        before = self._move_target(a)
-        unstable = self._advance(before)
-        if unstable is not None:
-            return self._end_unstable(unstable, push_reward(self._distance, a))
-        obs = self._observe()
-        if self._distance < SUCCESS_DISTANCE:
-            self._success = True
-        reward = push_reward(self._distance, a)
-        return obs, reward, False, False, self._info(reward)
+    def _act(self, action: np.ndarray) -> None:
+        """Move the target; the ``pusher`` proxy glides there from the previous target in 20 equal parts, one per
+        substep (a 17 kg cube hit by a pusher jumping centimetres at once is kicked and tips)."""
+        before = self._move_target(action)
+        m, d = self.model, self.data
+        mp = d.mocap_pos
+        end = mp[self._mocap] + self._proxy_offset
+        inc = (end - (before + self._proxy_offset)) / N_SUBSTEPS
+        mp[self._proxy] = before + self._proxy_offset
+        for _ in range(N_SUBSTEPS):
+            mp[self._proxy] += inc
+            mujoco.mj_step(m, d)
+        mp[self._proxy] = end
 
-    # --- task helpers ----------------------------------------------------------------------------
+    def _observe(self) -> np.ndarray:
+        m, d = self.model, self.data
+        dt = self.control_dt
+        tcp_step = self._tcp_velocity()[3:5] * dt
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self._obj_body, self._obj_vel, 0)
+        cube_quat = d.qpos[self._obj_qadr + 3:self._obj_qadr + 7]
+        self._distance = push_state(self._obs, d.site_xpos[self._grasp], tcp_step, d.mocap_pos[self._goal],
+                                    d.xpos[self._obj_body], cube_quat, self._obj_vel[3:5] * dt,
+                                    self._obj_vel[0:2] * dt)
+        return self._obs.copy()
+
+    def _reward(self, action: np.ndarray) -> float:
+        return distance_reward(self._distance, action)
+
+    def _task_info(self) -> dict[str, Any]:
+        dist = self._distance
+        return {"success_05": dist < LOGGED_DISTANCES[0], "success_15": dist < LOGGED_DISTANCES[1]}
 
     def boxes(self) -> np.ndarray:
         """(3, 4) float32 boxes of ("effector", "object", "goal") in the third-person image (normalised)."""
         d = self.data
         out = np.empty((3, 4), dtype=np.float32)
-        out[0] = self._projector.cube_box(d.site_xpos[self._grasp])
+        out[0] = self._projector.cube_box(d.site_xpos[self._grasp], EFFECTOR_BOX_HALF)
         out[1] = self._projector.geom_box(d, self._obj_geom, self._obj_corners)
         out[2] = self._goal_box
         return out
 
-    def set_goal(self, xy: Sequence[float]) -> None:
-        """Move the goal marker to ``xy`` (the next step's distance and boxes use it)."""
-        xy = self._vec(xy, 2, "goal xy")
-        self.data.mocap_pos[self._goal] = (xy[0], xy[1], TABLE_TOP_Z)
-        mujoco.mj_kinematics(self.model, self.data)
-        self._goal_box = self._projector.box(
-            geom_box_corners(self.model, self.data, self._goal_geom, min_z=TABLE_TOP_Z))
+    # --- task helpers ----------------------------------------------------------------------------
 
     def set_object(self, xy: Sequence[float], yaw: float = 0.0) -> None:
         """Put the cube at rest on the table at ``xy``, turned by ``yaw`` about z."""
-        xy = self._vec(xy, 2, "object xy")
+        xy = finite_vector(xy, 2, "object xy")
         q = z_quat(float(yaw))
         self.data.qpos[self._obj_qadr:self._obj_qadr + 7] = (xy[0], xy[1], TABLE_TOP_Z + CUBE_HALF, *q)
         self.data.qvel[self._obj_dadr:self._obj_dadr + 6] = 0.0
@@ -491,51 +350,8 @@ class PushEnv(ArmTaskEnv):
 
     @property
     def object_pos(self) -> np.ndarray:
+        """World position (3,) of the cube's centre."""
         return self.data.xpos[self._obj_body].copy()
-
-    @property
-    def goal_pos(self) -> np.ndarray:
-        return self.data.mocap_pos[self._goal].copy()
-
-    # --- internals -------------------------------------------------------------------------------
-
-    def _observe(self) -> np.ndarray:
-        m, d = self.model, self.data
-        dt = self.control_dt
-        grasp = d.site_xpos[self._grasp]
-        goal = d.mocap_pos[self._goal]
-        obj = d.xpos[self._obj_body]
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._grasp, self._vel, 0)
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self._obj_body, self._obj_vel, 0)
-        self._distance = goal_distance(obj, goal)
-        o = self._obs
-        o[0:2] = grasp[:2]
-        o[2:4] = self._vel[3:5] * dt
-        o[4:6] = goal[:2]
-        o[6:8] = obj[:2]
-        o[8:12] = d.qpos[self._obj_qadr + 3:self._obj_qadr + 7]
-        o[12:14] = self._obj_vel[3:5] * dt
-        o[14:16] = self._obj_vel[0:2] * dt
-        o[16] = goal_distance(grasp, goal)
-        o[17] = self._distance
-        o[18] = goal_distance(grasp, obj)
-        o[19] = 0.0
-        return o.copy()
-
-    def _info(self, reward: float) -> dict[str, Any]:
-        dist = self._distance
-        return self._finish_info({
-            "env_reward": reward,
-            "distance": dist,
-            "success_05": dist < LOGGED_DISTANCES[0],
-            "success_15": dist < LOGGED_DISTANCES[1],
-            "boxes": self.boxes(),
-        })
-
-
-def make_push_env(**kwargs: Any) -> gym.Env:
-    """A :class:`PushEnv` in its 50-step ``TimeLimit`` (what ``PushTask.make_env`` returns)."""
-    return TimeLimit(PushEnv(**kwargs), max_episode_steps=EPISODE_STEPS)
 
 
 # --- scripted expert ---------------------------------------------------------------------------
@@ -565,8 +381,7 @@ class PushExpert:
         self._axis = 0
 
     def reset(self, env: gym.Env | None = None) -> None:
-        inner = getattr(env, "unwrapped", None)
-        self._env = inner if hasattr(inner, "mocap_pos") else None
+        self._env = unwrapped_with(env, "mocap_pos")
         self._pushing = False
         self._axis = 0
 
@@ -689,26 +504,6 @@ def _hits_rect(p: np.ndarray, q: np.ndarray, centre: np.ndarray, half: np.ndarra
 # --- demonstrators -----------------------------------------------------------------------------
 
 
-def record_robot_demo(env: ArmTaskEnv, expert: Any, seed: int, views: tuple[str, ...], image_size: int, spec: str,
-                      meta: dict[str, Any], max_steps: int = DEMO_MAX_ROBOT_STEPS,
-                      hold: tuple[int, int] = (2, 6)) -> Trajectory:
-    """One robot demonstration: the expert from ``reset(seed)`` until a few steps after success.
-
-    ``env`` is unwrapped (demos may outlast the RL TimeLimit) and renders ``views`` itself. The
-    demo ends ``hold`` steps (drawn from the seed, upper bound excluded) after the episode
-    succeeds, or at ``max_steps``.
-    """
-    rng = np.random.default_rng([seed, 1])  # a stream apart from the env's own seed
-    hold = int(rng.integers(*hold))
-    obs, info = env.reset(seed=int(seed))
-    expert.reset(env)
-    traj = record_expert_demo(env, expert, obs, info, views, image_size, spec=spec, demonstrator="xarm", seed=seed,
-                              hold=hold, max_steps=max_steps)
-    T = len(traj)
-    traj.meta = {**meta, "duration_s": round(T * env.control_dt, 4), "fps": round(1 / env.control_dt), "scene": "xarm"}
-    return traj
-
-
 def record_xarm_demo(env: PushEnv, seed: int, views: tuple[str, ...] = (), image_size: int = 84,
                      spec: str = "xarm/push:xarm:standard") -> Trajectory:
     """One robot demonstration of Push: the expert at a pace drawn from the seed (``record_robot_demo``)."""
@@ -717,7 +512,7 @@ def record_xarm_demo(env: PushEnv, seed: int, views: tuple[str, ...] = (), image
     expert = PushExpert(speed=speed, push_speed=push_speed)
     return record_robot_demo(env, expert, seed, views, image_size, spec,
                              {"speed": round(speed, 4), "push_speed": round(push_speed, 4),
-                              "goal_marker": "red_cylinder"}, hold=(3, 12))
+                              "goal_marker": "red_cylinder"}, max_steps=DEMO_MAX_ROBOT_STEPS, hold=(3, 12))
 
 
 def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 84,
@@ -725,10 +520,10 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
     """One human-hand demonstration of Push (robot-free scene, visuals and motion drawn from ``seed``).
 
     Visual variation: one of 18 goal markers, the cube's colour (6), table tone, light, skin tone
-    and sleeve (``hand.draw_style``). The cube is kinematic: it moves with the hand while pushed.
+    and sleeve (``draw_look``). The cube is kinematic: it moves with the hand while pushed.
     """
     rng = np.random.default_rng(seed)
-    style, meta = draw_style(rng, goal=True, object_colour=True)
+    look, meta = draw_look(rng, goal_shapes=GOAL_SHAPES, object_colour=True)
     dt = 0.04
     steps = demo_steps(rng, *DEMO_SECONDS, dt)
     start = np.array([*(START_CENTRE + rng.uniform(START_LOW, START_HIGH)), rng.uniform(0.66, 0.72)])
@@ -741,50 +536,33 @@ def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 8
                      clear_z=TABLE_TOP_Z + 2 * CUBE_HALF + 0.06, settle=0.04)
     palm, obj, obj_yaw = path["palm"], path["obj_xy"], path["obj_yaw"]
     T = len(palm)
-    goal = np.array([goal_xy[0], goal_xy[1], TABLE_TOP_Z])
 
-    scene = HandScene(style, task="push")
-    try:
-        boxes = np.empty((T, 3, 4), dtype=np.float32)
-        frames = np.empty((T, len(views), image_size, image_size, 3), dtype=np.uint8) if views \
-            else empty_frames(T, image_size)
-        scene.set_body("goal", goal)
-        for t in range(T):
-            scene.set_body("hand", palm[t], yaw_quat(path["hand_yaw"][t]))
-            scene.set_body("object", np.array([obj[t, 0], obj[t, 1], TABLE_TOP_Z + CUBE_HALF]), z_quat(obj_yaw[t]))
-            scene.forward()
-            boxes[t, 0] = scene.effector_box()
-            boxes[t, 1] = scene.geom_box("object_geom")
-            if t == 0:
-                goal_box = scene.geom_box("goal_marker", min_z=TABLE_TOP_Z)
-            boxes[t, 2] = goal_box
-            if views:
-                frames[t] = scene.render_views(views, image_size)
-    finally:
-        scene.close()
+    scene = HandScene(build_scene_xml(SceneOptions(agent="hand", style=SceneStyle.of_look(look), task="push")))
+    scene.set_body("goal", np.array([goal_xy[0], goal_xy[1], TABLE_TOP_Z]))
+    scene.forward(cameras=False)
+    goal_box = scene.geom_box("goal_marker", min_z=TABLE_TOP_Z)
 
-    states = np.zeros((T, 20), dtype=np.float32)
-    states[:, 0:2] = palm[:, :2]
-    states[1:, 2:4] = np.diff(palm[:, :2], axis=0)
-    states[:, 4:6] = goal_xy
-    states[:, 6:8] = obj
-    states[:, 8] = np.cos(obj_yaw / 2)
-    states[:, 11] = np.sin(obj_yaw / 2)
-    states[1:, 12:14] = np.diff(obj, axis=0)
-    d_og = np.array([goal_distance(p, goal_xy) for p in obj])
-    states[:, 16] = [goal_distance(p, goal_xy) for p in palm]
-    states[:, 17] = d_og
-    states[:, 18] = [goal_distance(p, q) for p, q in zip(palm, obj)]
+    def pose(t: int) -> np.ndarray:
+        scene.set_body("hand", palm[t], yaw_quat(path["hand_yaw"][t]))
+        scene.set_body("object", np.array([obj[t, 0], obj[t, 1], TABLE_TOP_Z + CUBE_HALF]), z_quat(obj_yaw[t]))
+        scene.forward(cameras=False)  # the egocentric camera stays put: see HandScene.forward
+        return np.stack([scene.effector_box(EFFECTOR_BOX_HALF), scene.geom_box("object_geom"), goal_box])
+
+    boxes, frames = scene.record(T, pose, views, image_size)
+    palm_motion, obj_motion = per_step_motion(palm[:, :2]), per_step_motion(obj)
+    obj_quat = np.zeros((T, 4))
+    obj_quat[:, 0], obj_quat[:, 3] = np.cos(obj_yaw / 2), np.sin(obj_yaw / 2)
+    states = np.zeros((T, PushEnv.obs_dim), dtype=np.float32)
+    d_og = np.array([push_state(states[t], palm[t], palm_motion[t], goal_xy, obj[t], obj_quat[t], obj_motion[t],
+                                np.zeros(2)) for t in range(T)])
     success = np.maximum.accumulate(d_og < SUCCESS_DISTANCE)
-    actions = np.clip(np.diff(palm[:, :2], axis=0) / ACTION_SCALE, -1.0, 1.0).astype(np.float32)
-    rewards = np.array([push_reward(d_og[t + 1], actions[t].astype(np.float64)) for t in range(T - 1)],
+    actions = np.clip(palm_motion[1:] / ACTION_SCALE, -1.0, 1.0).astype(np.float32)
+    rewards = np.array([distance_reward(d_og[t + 1], actions[t].astype(np.float64)) for t in range(T - 1)],
                        dtype=np.float32)
     meta.update({"duration_s": round(T * dt, 4), "fps": round(1 / dt), "goal_xy": rounded(goal_xy),
                  "object_xy": rounded(obj_xy), "start_xyz": rounded(start), "push_edge": path["edge"],
                  "scene": "hand"})
-    return Trajectory(frames=frames, boxes=boxes, states=states, actions=actions, env_rewards=rewards,
-                      scores=success.astype(np.float32), success=bool(success[-1]), spec=spec,
-                      demonstrator="hand", seed=int(seed), meta=meta)
+    return hand_trajectory(frames, boxes, states, actions, rewards, success, spec=spec, seed=seed, meta=meta)
 
 
 # --- task ----------------------------------------------------------------------------------------
@@ -801,7 +579,7 @@ class PushTask(MujocoTask):
     objects = ("effector", "object", "goal")
     full_demo_count = 198
     episode_steps = EPISODE_STEPS
-    gym_name = GYM_ID
+    gym_name = "irlbench/XArmPush-v0"
     env_class = PushEnv
     expert_class = PushExpert
     record_hand = staticmethod(record_hand_demo)

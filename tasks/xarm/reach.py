@@ -1,57 +1,43 @@
 """xArm Reach: move the end effector over a goal marker on the table (GraphIRL's Reach, spec §6.3).
 
-This module holds the RL env (:class:`ReachEnv`), the scripted expert (:class:`ReachExpert`),
-the two demonstrators (``hand``: a human-like hand in a robot-free scene with varied visuals;
-``xarm``: the expert on the robot) and the task object (:class:`ReachTask`).
+This module holds the observation layout (:func:`reach_state`), the RL env (:class:`ReachEnv`), the
+scripted expert (:class:`ReachExpert`), the two demonstrators (``hand``: a human-like hand in a
+robot-free scene with varied visuals; ``xarm``: the expert on the robot) and the task object
+(:class:`ReachTask`).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import mujoco
 import numpy as np
-from gymnasium import spaces
-from gymnasium.wrappers import TimeLimit
 from irlbench.tasks.demos import Trajectory
-from irlbench.tasks.errors import ShapeError
-from irlbench.tasks.xarm.camera import Projector, geom_box_corners
-from irlbench.tasks.xarm.hand import HandScene
-from irlbench.tasks.xarm.kinematics import ArmIK
-from irlbench.tasks.xarm.render import ViewRenderer, ViewsEnv
-from irlbench.tasks.xarm.scene import (
-    CONTROL_DT,
-    EE_QUAT,
-    GOAL_COLOURS,
-    GOAL_SHAPES,
-    N_SUBSTEPS,
-    TABLE_TOP_Z,
-    SceneOptions,
-    SceneStyle,
-    build_scene_xml,
+from irlbench.tasks.mujoco.env import option_vector
+from irlbench.tasks.mujoco.hand import HandScene, draw_look
+from irlbench.tasks.mujoco.motion import disc, min_jerk, per_step_motion
+from irlbench.tasks.mujoco.recording import hand_trajectory, record_expert_demo, rounded
+from irlbench.tasks.mujoco.task import MujocoTask
+from irlbench.tasks.xarm.arm import (
+    ACTION_SCALE,
+    EFFECTOR_BOX_HALF,
+    GOAL_CENTRE,
+    GOAL_RANGE,
+    MOCAP_Z,
+    RESET_STEPS,
+    START_CENTRE,
+    START_HIGH,
+    START_LOW,
+    XArmEnv,
+    distance_reward,
+    goal_distance,
 )
-from irlbench.tasks.xarm.task import MujocoTask, empty_frames, record_expert_demo
+from irlbench.tasks.xarm.scene import CONTROL_DT, GOAL_SHAPES, TABLE_TOP_Z, SceneOptions, SceneStyle, build_scene_xml
 
-GYM_ID = "irlbench/XArmReach-v0"
 EPISODE_STEPS = 50
-
-# Reference constants (spec §6.1, §6.3).
-ACTION_SCALE = 0.05
-"""Metres of mocap motion per unit action and step."""
-WORKSPACE_LOW = np.array([1.40, 0.15])
-WORKSPACE_HIGH = np.array([1.70, 0.45])
-START_CENTRE = np.array([1.2561169, 0.3])
-START_LOW = np.array([-0.05, -0.10])
-START_HIGH = np.array([0.10, 0.10])
-MOCAP_Z = 0.62603332 + 0.17
-"""Fixed height of the mocap (link7) target; the grasp site is 0.172 below it."""
-GOAL_CENTRE = np.array([1.605, 0.3])
-GOAL_RANGE = np.array([0.1, 0.2])
 SUCCESS_DISTANCE = 0.05
-RESET_STEPS = 10
 
 # Demo lengths: GraphIRL's Reach demos last 1.76-9.23 s (mean 4.51 s); we draw durations from a
 # Beta on that interval with that mean, at the env's 25 Hz.
@@ -60,20 +46,23 @@ DEMO_BETA = (1.1, 1.89)
 DEMO_MIN_STEPS, DEMO_MAX_STEPS = 45, 230
 
 
-def goal_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """The reference's distance: xy coordinates rounded to 4 decimals, then Euclidean."""
-    # Python floats: this runs every step, and scalar numpy calls cost more than the arithmetic.
-    ax, ay = np.asarray(a)[:2].tolist()
-    bx, by = np.asarray(b)[:2].tolist()
-    return math.hypot(round(ax, 4) - round(bx, 4), round(ay, 4) - round(by, 4))
+def reach_state(out: np.ndarray, tcp: np.ndarray, tcp_step: np.ndarray, goal: np.ndarray, finger: float) -> float:
+    """Write Reach's observation (the table in :class:`ReachEnv`) into ``out`` (8,) float32; returns its distance.
+
+    From the tool-centre point ``tcp`` (its xy are read), its motion over one step ``tcp_step`` (xy velocity x dt),
+    the ``goal`` (xy read) and the left finger's driver angle. The env observes with it, the hand demonstrator
+    records its states with it (palm centre for the tool-centre point, its step-to-step motion, open fingers).
+    """
+    distance = goal_distance(tcp, goal)
+    out[0:2] = tcp[:2]
+    out[2:4] = tcp_step
+    out[4:6] = goal[:2]
+    out[6] = distance
+    out[7] = finger
+    return distance
 
 
-def reach_reward(distance: float, action: np.ndarray) -> float:
-    """Env reward ``round(-3 d - 0.5 |a|^2, 4)``."""
-    return round(-3.0 * distance - 0.5 * float(action[0] * action[0] + action[1] * action[1]), 4)
-
-
-class ReachEnv(ViewsEnv):
+class ReachEnv(XArmEnv):
     """xArm7 Reach: bring the gripper's tool-centre point within 5 cm (xy) of a goal on the table.
 
     ## Description
@@ -136,12 +125,12 @@ class ReachEnv(ViewsEnv):
     true until the next reset. ``info["score"]`` is 1.0 or 0.0 as ``success``.
 
     Every ``info`` (of ``reset`` too) also carries ``env_reward`` (0.0 at reset), ``distance`` (d),
-    ``boxes``: (2, 4) float32 normalised ``(x1, y1, x2, y2)`` boxes (x = column, y = row from the
-    top) in the ``third_person`` image of the objects ``("effector", "goal")``: the effector box
-    is the projection of an axis-aligned cube of half-size 0.025 m around the tool-centre point,
-    the goal box that of the goal marker's bounding box; and, only when the env was made with
-    ``frame_views``, ``frames``: (V, image_size, image_size, 3) uint8 renders of those views after
-    the step.
+    ``unstable`` (False; see Episode End), ``boxes``: (2, 4) float32 normalised ``(x1, y1, x2, y2)``
+    boxes (x = column, y = row from the top) in the ``third_person`` image of the objects
+    ``("effector", "goal")``: the effector box is the projection of an axis-aligned cube of
+    half-size 0.025 m around the tool-centre point, the goal box that of the goal marker's bounding
+    box; and, only when the env was made with ``frame_views``, ``frames``: (V, image_size,
+    image_size, 3) uint8 renders of those views after the step.
 
     ## Starting State
 
@@ -157,7 +146,10 @@ class ReachEnv(ViewsEnv):
 
     ### Truncation
     After 50 steps (the ``TimeLimit`` of ``ReachTask.make_env`` and of the gymnasium id
-    ``irlbench/XArmReach-v0``).
+    ``irlbench/XArmReach-v0``). Also when the simulation goes unstable (MuJoCo flags NaN, inf or huge
+    values, or a joint moves faster than 1000 m/s or rad/s): that step returns the last finite
+    observation with ``truncated=True``, ``info["unstable"] = True`` and ``info["unstable_reason"]``;
+    stepping again before ``reset`` raises ``RuntimeError``.
 
     ## Arguments
 
@@ -174,159 +166,48 @@ class ReachEnv(ViewsEnv):
     * v0: first version.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1 / CONTROL_DT))}
-    views: tuple[str, ...] = ("third_person", "first_person")
-    objects: tuple[str, ...] = ("effector", "goal")
+    objects: ClassVar[tuple[str, ...]] = ("effector", "goal")
+    env_name: ClassVar[str] = "XArmReach"
+    scene_task: ClassVar[str] = "reach"
+    action_dim: ClassVar[int] = 2
+    obs_dim: ClassVar[int] = 8
+    success_distance: ClassVar[float] = SUCCESS_DISTANCE
+    goal_marker_z: ClassVar[float] = TABLE_TOP_Z
 
     def __init__(self, render_mode: str | None = None, frame_views: Sequence[str] = (), image_size: int = 84):
-        self._init_views(render_mode, frame_views, image_size)
-        self.model = mujoco.MjModel.from_xml_string(build_scene_xml(SceneOptions(agent="xarm")))
-        self.data = mujoco.MjData(self.model)
-        m = self.model
-        self._mocap = int(m.body("ee_mocap").mocapid[0])
-        self._goal = int(m.body("goal").mocapid[0])
-        self._grasp = m.site("grasp").id
-        self._goal_geom = m.geom("goal_marker").id
-        self._finger_qadr = int(m.jnt_qposadr[m.joint("left_driver_joint").id])
-        self._ik = ArmIK(m)
-        self._views = ViewRenderer(m)
-        mujoco.mj_forward(m, self.data)
-        self._projector = Projector(m, "third_person")
-        self._projector.update(self.data)  # a world-fixed camera
+        super().__init__(render_mode, frame_views, image_size)
+        self._finger_qadr = int(self.model.jnt_qposadr[self.model.joint("left_driver_joint").id])
 
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(8,), dtype=np.float32)
+    # --- hooks -----------------------------------------------------------------------------------
 
-        self._vel = np.zeros(6)
-        self._obs = np.zeros(8, dtype=np.float32)
-        self._goal_box = np.zeros(4, dtype=np.float32)
-        self._boxes = np.zeros((2, 4), dtype=np.float32)
-        self._distance = 0.0
-        self._success = False
-
-    # --- gymnasium API ---------------------------------------------------------------------------
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
-        options = options or {}
-        rng = self.np_random
-        start = START_CENTRE + rng.uniform(START_LOW, START_HIGH)
-        goal = GOAL_CENTRE + rng.uniform(-GOAL_RANGE, GOAL_RANGE)
-        if options.get("start_xy") is not None:
-            start = self._xy(options["start_xy"], "start_xy")
-        if options.get("goal_xy") is not None:
-            goal = self._xy(options["goal_xy"], "goal_xy")
-
+    def _place(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
+        start = option_vector(options, "start_xy", 2, START_CENTRE + rng.uniform(START_LOW, START_HIGH))
+        goal = option_vector(options, "goal_xy", 2, GOAL_CENTRE + rng.uniform(-GOAL_RANGE, GOAL_RANGE))
         m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
-        target = np.array([start[0], start[1], MOCAP_Z])
-        self._ik.solve(d, target)
-        d.mocap_pos[self._mocap] = target
-        d.mocap_quat[self._mocap] = EE_QUAT
+        self._reset_arm(np.array([start[0], start[1], MOCAP_Z]))
         d.mocap_pos[self._goal] = (goal[0], goal[1], TABLE_TOP_Z)
         mujoco.mj_forward(m, d)
         mujoco.mj_step(m, d, RESET_STEPS)
-        self._goal_box = self._projector.box(geom_box_corners(m, d, self._goal_geom, min_z=TABLE_TOP_Z))
-        self._success = False
-        obs = self._observe()
-        self._success = self._distance < SUCCESS_DISTANCE
-        return obs, self._info(0.0)
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        a = self._check_action(action)
-        d = self.data
-        target = d.mocap_pos[self._mocap]
-        xy = target[:2]
-        # Workspace limits (reference): zero an axis that would move the target further out.
-        blocked = ((xy < WORKSPACE_LOW) & (a < 0.0)) | ((xy > WORKSPACE_HIGH) & (a > 0.0))
-        target[:2] = xy + np.where(blocked, 0.0, a) * ACTION_SCALE
-        mujoco.mj_step(self.model, d, N_SUBSTEPS)
-        obs = self._observe()
-        if self._distance < SUCCESS_DISTANCE:
-            self._success = True
-        reward = reach_reward(self._distance, a)
-        return obs, reward, False, False, self._info(reward)
-
-    # --- task helpers ----------------------------------------------------------------------------
-
-    def boxes(self) -> np.ndarray:
-        """(2, 4) float32 boxes of ("effector", "goal") in the third-person image (normalised)."""
-        boxes = self._boxes
-        boxes[0] = self._projector.cube_box(self.data.site_xpos[self._grasp])
-        boxes[1] = self._goal_box
-        return boxes.copy()
-
-    def set_goal(self, xy: Sequence[float]) -> None:
-        """Move the goal marker to ``xy`` (the next step's distance and boxes use it)."""
-        xy = self._xy(xy, "goal xy")
-        self.data.mocap_pos[self._goal] = (xy[0], xy[1], TABLE_TOP_Z)
-        mujoco.mj_kinematics(self.model, self.data)
-        self._goal_box = self._projector.box(
-            geom_box_corners(self.model, self.data, self._goal_geom, min_z=TABLE_TOP_Z))
-
-    @property
-    def effector_pos(self) -> np.ndarray:
-        """World position (3,) of the tool-centre point (site ``grasp``)."""
-        return self.data.site_xpos[self._grasp].copy()
-
-    @property
-    def mocap_pos(self) -> np.ndarray:
-        """World position (3,) of the mocap target of link7."""
-        return self.data.mocap_pos[self._mocap].copy()
-
-    @property
-    def goal_pos(self) -> np.ndarray:
-        return self.data.mocap_pos[self._goal].copy()
-
-    # --- internals -------------------------------------------------------------------------------
-
-    @staticmethod
-    def _xy(value: Sequence[float], what: str) -> np.ndarray:
-        xy = np.asarray(value, dtype=np.float64)
-        if xy.shape != (2,) or not np.all(np.isfinite(xy)):
-            raise ValueError(f"{what} must be two finite numbers (x, y), got {value!r}")
-        return xy
-
-    def _check_action(self, action: np.ndarray) -> np.ndarray:
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise ShapeError(f"XArmReach action must have shape (2,) (dx, dy), got shape {a.shape}")
-        if not (math.isfinite(a[0]) and math.isfinite(a[1])):
-            raise ValueError(f"XArmReach action contains NaN or inf: {a.tolist()}; actions must be finite")
-        return np.minimum(np.maximum(a, -1.0), 1.0)
 
     def _observe(self) -> np.ndarray:
         d = self.data
-        grasp = d.site_xpos[self._grasp]
-        goal = d.mocap_pos[self._goal]
-        mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_SITE, self._grasp, self._vel, 0)
-        self._distance = goal_distance(grasp[:2], goal[:2])
-        obs = self._obs
-        obs[0:2] = grasp[:2]
-        obs[2:4] = self._vel[3:5] * CONTROL_DT
-        obs[4:6] = goal[:2]
-        obs[6] = self._distance
-        obs[7] = d.qpos[self._finger_qadr]
-        return obs.copy()
+        tcp_step = self._tcp_velocity()[3:5] * self.control_dt
+        self._distance = reach_state(self._obs, d.site_xpos[self._grasp], tcp_step, d.mocap_pos[self._goal],
+                                     d.qpos[self._finger_qadr])
+        return self._obs.copy()
 
-    def _info(self, reward: float) -> dict[str, Any]:
-        info = {
-            "success": self._success,
-            "is_success": self._success,
-            "score": 1.0 if self._success else 0.0,
-            "env_reward": reward,
-            "distance": self._distance,
-            "boxes": self.boxes(),
-        }
-        if self.frame_views:
-            info["frames"] = self._views.render(self.data, self.frame_views, self.image_size)
-        return info
+    def _reward(self, action: np.ndarray) -> float:
+        return distance_reward(self._distance, action)
 
+    def _task_info(self) -> dict[str, Any]:
+        return {}
 
-def make_reach_env(**kwargs: Any) -> gym.Env:
-    """A :class:`ReachEnv` in its 50-step ``TimeLimit`` (what ``ReachTask.make_env`` returns)."""
-    return TimeLimit(ReachEnv(**kwargs), max_episode_steps=EPISODE_STEPS)
+    def boxes(self) -> np.ndarray:
+        """(2, 4) float32 boxes of ("effector", "goal") in the third-person image (normalised)."""
+        out = np.empty((2, 4), dtype=np.float32)
+        out[0] = self._projector.cube_box(self.data.site_xpos[self._grasp], EFFECTOR_BOX_HALF)
+        out[1] = self._goal_box
+        return out
 
 
 # --- scripted expert ---------------------------------------------------------------------------
@@ -370,46 +251,6 @@ def _demo_steps(rng: np.random.Generator) -> int:
     return int(np.clip(round(seconds / CONTROL_DT), DEMO_MIN_STEPS, DEMO_MAX_STEPS))
 
 
-def _min_jerk(tau: np.ndarray) -> np.ndarray:
-    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
-
-
-_SKIN_TONES = ((0.96, 0.80, 0.69), (0.90, 0.72, 0.60), (0.80, 0.60, 0.46), (0.67, 0.47, 0.34),
-               (0.52, 0.36, 0.25), (0.36, 0.24, 0.17))
-_TABLE_TONES = ((0.55, 0.42, 0.30), (0.70, 0.58, 0.42), (0.40, 0.30, 0.22), (0.75, 0.75, 0.72),
-                (0.45, 0.47, 0.50), (0.62, 0.50, 0.36))
-
-
-def _hand_style(rng: np.random.Generator) -> tuple[SceneStyle, dict[str, Any]]:
-    """Visual choices of one hand demo: one of 18 goal markers, table, light, skin, sleeve."""
-    shape = GOAL_SHAPES[int(rng.integers(len(GOAL_SHAPES)))]
-    colour = list(GOAL_COLOURS)[int(rng.integers(len(GOAL_COLOURS)))]
-
-    def jitter(rgb: Sequence[float], amount: float) -> tuple[float, float, float]:
-        return tuple(float(np.clip(c + rng.uniform(-amount, amount), 0.0, 1.0)) for c in rgb)  # type: ignore
-
-    table = jitter(_TABLE_TONES[int(rng.integers(len(_TABLE_TONES)))], 0.04)
-    skin = jitter(_SKIN_TONES[int(rng.integers(len(_SKIN_TONES)))], 0.03)
-    sleeve = tuple(float(c) for c in rng.uniform(0.05, 0.8, 3))
-    light = float(rng.uniform(0.4, 0.8))
-    azimuth = rng.uniform(0.0, 2 * np.pi)
-    tilt = rng.uniform(0.0, 0.6)
-    light_dir = (float(np.sin(tilt) * np.cos(azimuth)), float(np.sin(tilt) * np.sin(azimuth)), -1.0)
-    style = SceneStyle(goal_shape=shape, goal_rgb=GOAL_COLOURS[colour], table_rgb=table, light_diffuse=light,
-                       light_dir=light_dir, skin_rgb=skin, sleeve_rgb=sleeve)  # type: ignore[arg-type]
-    meta = {"goal_shape": shape, "goal_colour": colour, "goal_marker": f"{colour}_{shape}",
-            "table_rgb": _r(table), "skin_rgb": _r(skin), "sleeve_rgb": _r(sleeve), "light_diffuse": _r(light),
-            "light_dir": _r(light_dir)}
-    return style, meta
-
-
-def _r(x: Any) -> Any:
-    """Round floats for JSON meta."""
-    if isinstance(x, (tuple, list, np.ndarray)):
-        return [round(float(v), 4) for v in x]
-    return round(float(x), 4)
-
-
 def hand_path(rng: np.random.Generator, start: np.ndarray, goal_xy: np.ndarray, steps: int) -> np.ndarray:
     """(steps, 3) palm-centre positions from ``start`` to over the goal: a human-like reach.
 
@@ -420,9 +261,9 @@ def hand_path(rng: np.random.Generator, start: np.ndarray, goal_xy: np.ndarray, 
     delay = int(rng.integers(0, 5))
     hold = int(rng.integers(4, 9))
     travel = steps - delay - hold
-    end = np.array([*(goal_xy + _disc(rng, 0.012)), rng.uniform(0.63, 0.66)])
+    end = np.array([*(goal_xy + disc(rng, 0.012)), rng.uniform(0.63, 0.66)])
     tau = np.linspace(0.0, 1.0, travel) ** rng.uniform(0.8, 1.25)
-    s = _min_jerk(tau)
+    s = min_jerk(tau)
     line = start[None, :] + s[:, None] * (end - start)[None, :]
     direction = (end - start)[:2]
     normal = np.array([-direction[1], direction[0]]) / max(np.linalg.norm(direction), 1e-9)
@@ -438,53 +279,41 @@ def hand_path(rng: np.random.Generator, start: np.ndarray, goal_xy: np.ndarray, 
     return np.concatenate([np.repeat(line[:1], delay, axis=0), line, np.repeat(line[-1:], hold, axis=0)])
 
 
-def _disc(rng: np.random.Generator, radius: float) -> np.ndarray:
-    r = radius * math.sqrt(rng.uniform())
-    a = rng.uniform(0.0, 2 * np.pi)
-    return np.array([r * math.cos(a), r * math.sin(a)])
-
-
 def record_hand_demo(seed: int, views: tuple[str, ...] = (), image_size: int = 84,
                      spec: str = "xarm/reach:xarm:standard") -> Trajectory:
-    """One human-hand demonstration of Reach (robot-free scene, visuals drawn from ``seed``)."""
+    """One human-hand demonstration of Reach (robot-free scene, visuals drawn from ``seed``).
+
+    Visual variation: one of 18 goal markers, table tone, light, skin tone and sleeve (``draw_look``).
+    """
     rng = np.random.default_rng(seed)
-    style, meta = _hand_style(rng)
+    look, meta = draw_look(rng, goal_shapes=GOAL_SHAPES)
     steps = _demo_steps(rng)
     start = np.array([*(START_CENTRE + rng.uniform(START_LOW, START_HIGH)), rng.uniform(0.66, 0.72)])
     goal_xy = GOAL_CENTRE + rng.uniform(-GOAL_RANGE, GOAL_RANGE)
-    path = hand_path(rng, start, goal_xy, steps)
-    goal = np.array([goal_xy[0], goal_xy[1], TABLE_TOP_Z])
+    palm = hand_path(rng, start, goal_xy, steps)
 
-    scene = HandScene(style)
-    try:
-        boxes = np.empty((steps, 2, 4), dtype=np.float32)
-        frames = (np.empty((steps, len(views), image_size, image_size, 3), dtype=np.uint8) if views
-                  else empty_frames(steps, image_size))
-        for t in range(steps):
-            scene.set_pose(path[t], goal if t == 0 else None)
-            boxes[t] = scene.boxes()
-            if views:
-                frames[t] = scene.render_views(views, image_size)
-    finally:
-        scene.close()
+    scene = HandScene(build_scene_xml(SceneOptions(agent="hand", style=SceneStyle.of_look(look))))
+    scene.set_body("goal", np.array([goal_xy[0], goal_xy[1], TABLE_TOP_Z]))
+    scene.forward()
+    goal_box = scene.geom_box("goal_marker", min_z=TABLE_TOP_Z)
 
-    xy = path[:, :2]
-    dist = np.array([goal_distance(p, goal_xy) for p in xy])
+    def pose(t: int) -> np.ndarray:
+        scene.set_body("hand", palm[t])
+        scene.forward()  # the egocentric camera rides the hand
+        return np.stack([scene.effector_box(EFFECTOR_BOX_HALF), goal_box])
+
+    boxes, frames = scene.record(steps, pose, views, image_size)
+    xy = palm[:, :2]
+    motion = per_step_motion(xy)
+    states = np.zeros((steps, ReachEnv.obs_dim), dtype=np.float32)
+    dist = np.array([reach_state(states[t], xy[t], motion[t], goal_xy, 0.0) for t in range(steps)])
     success = np.maximum.accumulate(dist < SUCCESS_DISTANCE)
-    motion = np.diff(xy, axis=0)
-    states = np.zeros((steps, 8), dtype=np.float32)
-    states[:, 0:2] = xy
-    states[1:, 2:4] = motion  # velocity x dt, as the robot's state
-    states[:, 4:6] = goal_xy
-    states[:, 6] = dist
-    actions = np.clip(motion / ACTION_SCALE, -1.0, 1.0).astype(np.float32)
-    rewards = np.array([reach_reward(dist[t + 1], actions[t].astype(np.float64)) for t in range(steps - 1)],
+    actions = np.clip(motion[1:] / ACTION_SCALE, -1.0, 1.0).astype(np.float32)
+    rewards = np.array([distance_reward(dist[t + 1], actions[t].astype(np.float64)) for t in range(steps - 1)],
                        dtype=np.float32)
-    meta.update({"duration_s": round(steps * CONTROL_DT, 4), "fps": round(1 / CONTROL_DT), "goal_xy": _r(goal_xy),
-                 "start_xyz": _r(start), "scene": "hand"})
-    return Trajectory(frames=frames, boxes=boxes, states=states, actions=actions, env_rewards=rewards,
-                      scores=success.astype(np.float32), success=bool(success[-1]), spec=spec,
-                      demonstrator="hand", seed=int(seed), meta=meta)
+    meta.update({"duration_s": round(steps * CONTROL_DT, 4), "fps": round(1 / CONTROL_DT),
+                 "goal_xy": rounded(goal_xy), "start_xyz": rounded(start), "scene": "hand"})
+    return hand_trajectory(frames, boxes, states, actions, rewards, success, spec=spec, seed=seed, meta=meta)
 
 
 def record_xarm_demo(env: ReachEnv, seed: int, views: tuple[str, ...] = (), image_size: int = 84,
@@ -507,7 +336,7 @@ def record_xarm_demo(env: ReachEnv, seed: int, views: tuple[str, ...] = (), imag
                               hold=hold, max_steps=DEMO_MAX_STEPS, min_steps=DEMO_MIN_STEPS, done=_over_the_goal)
     T = len(traj)
     traj.meta = {"speed": round(speed, 4), "duration_s": round(T * CONTROL_DT, 4), "fps": round(1 / CONTROL_DT),
-                 "goal_xy": _r(traj.states[-1, 4:6]), "scene": "xarm", "goal_marker": "red_cylinder"}
+                 "goal_xy": rounded(traj.states[-1, 4:6]), "scene": "xarm", "goal_marker": "red_cylinder"}
     return traj
 
 
@@ -533,7 +362,7 @@ class ReachTask(MujocoTask):
     objects = ("effector", "goal")
     full_demo_count = 256
     episode_steps = EPISODE_STEPS
-    gym_name = GYM_ID
+    gym_name = "irlbench/XArmReach-v0"
     env_class = ReachEnv
     expert_class = ReachExpert
     record_hand = staticmethod(record_hand_demo)

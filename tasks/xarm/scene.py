@@ -14,9 +14,9 @@ Frames used below:
   ``[0, 1, 0, 0]``): x = -world x, y = world y, z = -world z. The tool-centre point (site
   ``grasp``) is 0.172 along its z, i.e. 0.172 below the gripper base.
 
-The human-hand scene has no robot: a mocap body ``hand`` whose frame is the gripper frame put at
-the palm centre (site ``palm``), so the egocentric camera sits at the same place relative to the
-effector point in both scenes.
+The human-hand scene has no robot: the shared mocap hand (``irlbench.tasks.mujoco.hand.hand_body_xml``),
+whose frame is the gripper frame put at the palm centre (site ``palm``), so the egocentric camera sits at
+the same place relative to the effector point in both scenes.
 
 ``SceneOptions.task`` picks the task's objects: ``reach`` (a goal marker; the default), ``push``
 (a 7 cm cube and the goal marker, spec §6.4) or ``peg`` (a peg hanging from the gripper on a
@@ -30,16 +30,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
+from irlbench.tasks.mujoco.hand import HAND_QUAT, DemoLook, hand_body_xml
+from irlbench.tasks.mujoco.mjcf import numbers, rgba
 
 # --- scene constants (reference values, spec §6.1-§6.3) ------------------------------------------
 
 TABLE_POS = (1.555, 0.3, 0.53625)
 TABLE_HALF = (0.3, 0.6, 0.04375)
 TABLE_TOP_Z = TABLE_POS[2] + TABLE_HALF[2]  # 0.58
-CENTER_OF_TABLE = (1.655, 0.3, 0.53625)
 TIMESTEP = 0.002
 N_SUBSTEPS = 20
 CONTROL_DT = TIMESTEP * N_SUBSTEPS  # 0.04 s, 25 Hz
@@ -47,8 +48,8 @@ GRASP_OFFSET = 0.172
 """Tool-centre point below the gripper base (metres)."""
 EE_QUAT = (0.0, 1.0, 0.0, 0.0)
 """Fixed orientation of the mocap / link7 (w, x, y, z): 180 degrees about x, gripper down."""
-GRIPPER_QUAT = (0.0, 0.0, 1.0, 0.0)
-"""The resulting gripper-base orientation in the world (link7 * (0, 0, 0, 1))."""
+GRIPPER_QUAT = HAND_QUAT
+"""The resulting gripper-base orientation in the world (link7 * (0, 0, 0, 1)); the hand scenes' hand has it."""
 GOAL_RADIUS = 0.0475
 GOAL_HALF_HEIGHT = 0.0015
 
@@ -81,7 +82,8 @@ def pusher_xml() -> str:
     """
     h = PUSHER_HALF
     return (f'    <body name="pusher" mocap="true" pos="1.3 0.3 0.624">\n'
-            f'      <geom name="pusher_geom" type="box" size="{_f(h)}" pos="0 0 {-PUSHER_BELOW_GRASP:g}" group="3" '
+            f'      <geom name="pusher_geom" type="box" size="{numbers(h)}" pos="0 0 {-PUSHER_BELOW_GRASP:g}" '
+            f'group="3" '
             f'contype="2" conaffinity="1" solref="{PUSH_SOLREF}"/>\n    </body>')
 
 # Peg in Box (spec §6.5).
@@ -158,15 +160,6 @@ _LINK_GEOMS: dict[str, tuple[tuple[str, tuple[float, ...], float], ...]] = {
 GOAL_SHAPES = ("cylinder", "box", "dome")
 """Goal marker shapes for the hand demos, all with a footprint of about 9.5 cm."""
 
-GOAL_COLOURS: dict[str, tuple[float, float, float]] = {
-    "red": (0.85, 0.1, 0.1),
-    "green": (0.1, 0.7, 0.2),
-    "blue": (0.15, 0.3, 0.9),
-    "yellow": (0.95, 0.85, 0.1),
-    "purple": (0.6, 0.2, 0.75),
-    "orange": (0.98, 0.5, 0.05),
-}
-
 _ARM_RGBA = (0.92, 0.92, 0.93, 1.0)
 _JOINT_RGBA = (0.25, 0.25, 0.28, 1.0)
 
@@ -190,6 +183,12 @@ class SceneStyle:
     box_rgb: tuple[float, float, float] = (0.3, 0.65, 0.35)
     """Peg in Box's box."""
 
+    @classmethod
+    def of_look(cls, look: DemoLook, **fields: object) -> SceneStyle:
+        """The style of a hand demo: what ``look`` drew, and ``fields``."""
+        drawn = {k: v for k, v in asdict(look).items() if v is not None}
+        return cls(**drawn, **fields)  # type: ignore[arg-type]
+
     def __post_init__(self) -> None:
         if self.goal_shape not in GOAL_SHAPES:
             raise ValueError(f"unknown goal shape {self.goal_shape!r}; known: {', '.join(GOAL_SHAPES)}")
@@ -205,12 +204,11 @@ class SceneOptions:
     """``xarm`` (the robot, driven by a mocap weld) or ``hand`` (a floating mocap hand, no robot)."""
     style: SceneStyle = field(default_factory=SceneStyle)
     robot_mount: tuple[float, float, float] = ROBOT_MOUNT
-    contacts: bool = False
-    """Reach needs no contacts; off makes ``mj_step`` cheaper."""
     render_slices: int = 12
     """Tessellation of round geoms: fewer triangles render faster in software GL."""
     task: str = "reach"
-    """The task's objects: ``reach``, ``push`` or ``peg``. Robot scenes of push and peg always have contacts."""
+    """The task's objects: ``reach``, ``push`` or ``peg``. Only the robot scenes of push and peg have contacts
+    (Reach needs none, and the hand scenes are kinematic: without contacts ``mj_step`` is cheaper)."""
 
     def __post_init__(self) -> None:
         if self.agent not in ("xarm", "hand"):
@@ -219,27 +217,18 @@ class SceneOptions:
             raise ValueError(f"unknown scene task {self.task!r}; known: {', '.join(SCENE_TASKS)}")
 
 
-def _f(values: Sequence[float]) -> str:
-    return " ".join(f"{float(v):.6g}" for v in values)
-
-
-def _rgba(rgb: Sequence[float], alpha: float = 1.0) -> str:
-    return _f((*rgb[:3], alpha))
-
-
 def goal_marker_xml(style: SceneStyle) -> str:
     """The goal marker geom (``goal_marker``), sitting on the table top in the goal body's frame."""
-    rgba = _rgba(style.goal_rgb)
-    common = f'name="goal_marker" rgba="{rgba}" contype="0" conaffinity="0"'
+    common = f'name="goal_marker" rgba="{rgba(style.goal_rgb)}" contype="0" conaffinity="0"'
     if style.goal_shape == "cylinder":
-        return (f'<geom {common} type="cylinder" size="{_f((GOAL_RADIUS, GOAL_HALF_HEIGHT))}" '
+        return (f'<geom {common} type="cylinder" size="{numbers((GOAL_RADIUS, GOAL_HALF_HEIGHT))}" '
                 f'pos="0 0 {GOAL_HALF_HEIGHT:.6g}"/>')
     if style.goal_shape == "box":
         # A square tile with about the cylinder's area (side 0.084 -> 0.0071 m^2).
         half = 0.042
-        return f'<geom {common} type="box" size="{_f((half, half, 0.006))}" pos="0 0 0.006"/>'
+        return f'<geom {common} type="box" size="{numbers((half, half, 0.006))}" pos="0 0 0.006"/>'
     # dome: a flattened ellipsoid whose lower half is inside the table, so a dome shows.
-    return f'<geom {common} type="ellipsoid" size="{_f((0.045, 0.045, 0.025))}" pos="0 0 0"/>'
+    return f'<geom {common} type="ellipsoid" size="{numbers((0.045, 0.045, 0.025))}" pos="0 0 0"/>'
 
 
 def _arm_xml(mount: Sequence[float], task: str = "reach", style: SceneStyle | None = None) -> str:
@@ -253,20 +242,20 @@ def _arm_xml(mount: Sequence[float], task: str = "reach", style: SceneStyle | No
         ind = "  " * depth
         if parent == "world":
             pos = (mount[0] + pos[0], mount[1] + pos[1], mount[2] + pos[2])
-        attrs = f'name="{name}" pos="{_f(pos)}" gravcomp="1"'
+        attrs = f'name="{name}" pos="{numbers(pos)}" gravcomp="1"'
         if quat is not None:
-            attrs += f' quat="{_f(quat)}"'
+            attrs += f' quat="{numbers(quat)}"'
         lines = [f"{ind}<body {attrs}>"]
         if joint:
-            limit = f' range="{_f(rng)}"' if rng else ' limited="false"'
+            limit = f' range="{numbers(rng)}"' if rng else ' limited="false"'
             lines.append(f'{ind}  <joint name="{joint}" axis="0 0 1"{limit} damping="{JOINT_DAMPING[joint]:g}" '
                          f'armature="{JOINT_ARMATURE:g}"/>')
         geoms = _LINK_GEOMS.get(name, ())
         share = mass / max(len(geoms), 1)
         for i, (gtype, fromto, radius) in enumerate(geoms):
-            rgba = _JOINT_RGBA if gtype == "cylinder" else _ARM_RGBA
-            lines.append(f'{ind}  <geom name="{name}_g{i}" type="{gtype}" fromto="{_f(fromto)}" size="{radius:g}" '
-                         f'mass="{share:.6g}" rgba="{_rgba(rgba)}" class="arm"/>')
+            colour = _JOINT_RGBA if gtype == "cylinder" else _ARM_RGBA
+            lines.append(f'{ind}  <geom name="{name}_g{i}" type="{gtype}" fromto="{numbers(fromto)}" size="{radius:g}" '
+                         f'mass="{share:.6g}" rgba="{rgba(colour)}" class="arm"/>')
         for child in children.get(name, []):
             lines.append(body(child, depth + 1))
         if name == "link7":
@@ -280,12 +269,11 @@ def _arm_xml(mount: Sequence[float], task: str = "reach", style: SceneStyle | No
 def _gripper_xml(depth: int, task: str = "reach", style: SceneStyle | None = None) -> str:
     """A two-finger gripper: base, two fingers on driver hinges about +-x, the grasp site, the camera.
 
-    ``push``: the fingers are rigid, colliding boxes that reach just past the grasp site (see
-    ``_rigid_fingers_xml``). ``peg``: Reach's gripper with the peg's chain hanging from it.
+    ``push``: the fingers are rigid boxes that reach just past the grasp site, drawn only (see
+    ``_gripper_extras_xml``). ``peg``: Reach's gripper with the peg's chain hanging from it.
     """
     ind = "  " * depth
-    fp = FIRST_PERSON
-    dark, light = _rgba(_JOINT_RGBA), _rgba(_ARM_RGBA)
+    dark, light = rgba(_JOINT_RGBA), rgba(_ARM_RGBA)
     fingers = []
     for side, sign in (("left", 1.0), ("right", -1.0)) if task != "push" else ():
         # Driver hinges about +-x at (0, +-0.035, 0.059), range [0, 0.85] (0 = open); a weak spring keeps
@@ -304,7 +292,7 @@ def _gripper_xml(depth: int, task: str = "reach", style: SceneStyle | None = Non
 {ind}  <geom name="gripper_g1" type="box" size="0.022 0.05 0.012" pos="0 0 0.062" mass="0.19" rgba="{dark}"
 {ind}        class="arm"/>
 {ind}  <site name="grasp" pos="0 0 {GRASP_OFFSET:g}" size="0.006" group="3"/>
-{ind}  <camera name="first_person" pos="{_f(fp["pos"])}" euler="{_f(fp["euler"])}" fovy="{fp["fovy"]:g}"/>
+{ind}  {_first_person_xml(FIRST_PERSON["pos"])}
 {chr(10).join(fingers)}{_gripper_extras_xml(depth + 1, task, style or SceneStyle())}
 {ind}</body>"""
 
@@ -314,7 +302,7 @@ def _gripper_extras_xml(depth: int, task: str, style: SceneStyle) -> str:
     if task == "reach":
         return ""
     ind = "  " * depth
-    dark = _rgba(_JOINT_RGBA)
+    dark = rgba(_JOINT_RGBA)
     if task == "push":
         # Closed, rigid fingers (no driver joints), as gym's FetchPush blocks its gripper: the reference's
         # gripper command is fixed. They are visual only: the cube is pushed by the ``pusher`` proxy.
@@ -348,14 +336,14 @@ def _gripper_extras_xml(depth: int, task: str, style: SceneStyle) -> str:
 
 def peg_geom_xml(style: SceneStyle, collide: bool) -> str:
     """The peg geom ``peg_geom`` (its axis along the body's z); the robot's peg is the cylinder."""
-    common = f'name="peg_geom" rgba="{_rgba(style.object_rgb)}" mass="{PEG_MASS:g}"'
+    common = f'name="peg_geom" rgba="{rgba(style.object_rgb)}" mass="{PEG_MASS:g}"'
     if collide:
         common += f' contype="1" conaffinity="3" condim="4" solref="{PEG_SOLREF}"'
     else:
         common += ' contype="0" conaffinity="0"'
     shape = style.peg_shape
     if shape == "cylinder":
-        return f'<geom {common} type="cylinder" size="{_f((PEG_RADIUS, PEG_HALF_HEIGHT))}"/>'
+        return f'<geom {common} type="cylinder" size="{numbers((PEG_RADIUS, PEG_HALF_HEIGHT))}"/>'
     if shape == "block":
         return f'<geom {common} type="box" size="0.027 0.027 {PEG_HALF_HEIGHT:g}"/>'
     if shape == "capsule":
@@ -365,16 +353,16 @@ def peg_geom_xml(style: SceneStyle, collide: bool) -> str:
 
 def cube_xml(style: SceneStyle, dynamic: bool) -> str:
     """Push's cube: body ``object`` (a free body in the robot scene, a mocap body in the hand scene)."""
-    rgba = _rgba(style.object_rgb)
+    colour = rgba(style.object_rgb)
     z = TABLE_TOP_Z + CUBE_HALF
     if dynamic:
         head = f'<body name="object" pos="1.355 0.3 {z:.6g}">\n      <freejoint name="object_joint"/>'
-        geom = (f'<geom name="object_geom" type="box" size="{_f([CUBE_HALF] * 3)}" density="{CUBE_DENSITY:g}" '
-                f'friction="{CUBE_FRICTION:g} 0.005 0.0001" condim="4" solref="{PUSH_SOLREF}" rgba="{rgba}" '
+        geom = (f'<geom name="object_geom" type="box" size="{numbers([CUBE_HALF] * 3)}" density="{CUBE_DENSITY:g}" '
+                f'friction="{CUBE_FRICTION:g} 0.005 0.0001" condim="4" solref="{PUSH_SOLREF}" rgba="{colour}" '
                 f'contype="1" conaffinity="3"/>')
     else:
         head = f'<body name="object" mocap="true" pos="1.355 0.3 {z:.6g}">'
-        geom = f'<geom name="object_geom" type="box" size="{_f([CUBE_HALF] * 3)}" rgba="{rgba}"/>'
+        geom = f'<geom name="object_geom" type="box" size="{numbers([CUBE_HALF] * 3)}" rgba="{colour}"/>'
     return f"""    {head}
       {geom}
       <site name="object" size="0.005" group="3"/>
@@ -396,7 +384,7 @@ def box_xml(style: SceneStyle, collide: bool) -> str:
     bottom_z = BOX_GOAL_OFFSET[2] - t
     cy = BOX_GOAL_OFFSET[1]
     col = ' contype="2" conaffinity="1"' if collide else ""
-    rgba = _rgba(style.box_rgb)
+    colour = rgba(style.box_rgb)
     walls = [
         ("box_bottom", (ix + 2 * t, iy + 2 * t, t), (0.0, cy, bottom_z)),
         ("box_wall_left", (t, iy + 2 * t, hz), (-(ix + t), cy, 0.0)),
@@ -404,60 +392,40 @@ def box_xml(style: SceneStyle, collide: bool) -> str:
         ("box_wall_near", (ix, t, hz), (0.0, cy - iy - t, 0.0)),
         ("box_wall_far", (ix, t, hz), (0.0, cy + iy + t, 0.0)),
     ]
-    geoms = "\n".join(f'      <geom name="{n}" type="box" size="{_f(size)}" pos="{_f(pos)}" rgba="{rgba}"{col}/>'
-                      for n, size, pos in walls)
+    geoms = "\n".join(f'      <geom name="{n}" type="box" size="{numbers(size)}" pos="{numbers(pos)}" '
+                      f'rgba="{colour}"{col}/>' for n, size, pos in walls)
     return f"""    <body name="box" mocap="true" pos="1.605 0.3 {BOX_BASE_Z:g}">
 {geoms}
-      <site name="goal" pos="{_f(BOX_GOAL_OFFSET)}" size="0.005" group="3"/>
+      <site name="goal" pos="{numbers(BOX_GOAL_OFFSET)}" size="0.005" group="3"/>
     </body>"""
 
 
-def _hand_xml(style: SceneStyle) -> str:
-    return hand_body_xml(style)
-
-
-def hand_body_xml(style: SceneStyle, camera: bool = True, pos: Sequence[float] = (1.3, 0.3, 0.66)) -> str:
-    """A floating right hand, palm down, fingers towards +x (the demonstrator reaches in from the robot's side).
-
-    The mocap body ``hand`` has the gripper frame's orientation with its origin at the palm centre
-    (site ``palm``). Its shapes live in a child body rotated back to world axes, so the numbers
-    below read as world offsets from the palm centre (x forward, y left, z up).
-    """
+def _first_person_xml(pos: Sequence[float]) -> str:
+    """The egocentric camera ``first_person`` at ``pos`` in the gripper frame (or the hand's, the same frame)."""
     fp = FIRST_PERSON
-    cam_pos = (fp["pos"][0], fp["pos"][1], fp["pos"][2] - GRASP_OFFSET)
-    cam = (f'\n      <camera name="first_person" pos="{_f(cam_pos)}" euler="{_f(fp["euler"])}" fovy="{fp["fovy"]:g}"/>'
-           if camera else "")
-    skin = _rgba(style.skin_rgb)
-    sleeve = _rgba(style.sleeve_rgb)
-    fingers = []
-    # index .. little: (y, length); a slight downward curl.
-    for i, (y, length) in enumerate(((0.030, 0.072), (0.010, 0.080), (-0.010, 0.075), (-0.029, 0.060))):
-        tip = (0.042 + length * math.cos(0.35), y, -length * math.sin(0.35))
-        fingers.append(f'      <geom name="finger{i}" type="capsule" fromto="{_f((0.042, y, 0.0, *tip))}" '
-                       f'size="0.0085" rgba="{skin}"/>')
-    return f"""    <body name="hand" mocap="true" pos="{_f(pos)}" quat="{_f(GRIPPER_QUAT)}">
-      <site name="palm" size="0.006" group="3"/>{cam}
-      <body name="hand_shape" quat="{_f(GRIPPER_QUAT)}">
-      <geom name="palm_g" type="box" size="0.045 0.042 0.013" rgba="{skin}"/>
-{chr(10).join(fingers)}
-      <geom name="thumb" type="capsule" fromto="-0.005 0.040 -0.004 0.035 0.072 -0.018" size="0.0105" rgba="{skin}"/>
-      <geom name="wrist" type="capsule" fromto="-0.045 0 0.004 -0.09 0 0.02" size="0.028" rgba="{skin}"/>
-      <geom name="forearm" type="capsule" fromto="-0.11 0 0.028 -0.36 0 0.14" size="0.034" rgba="{sleeve}"/>
-      </body>
-    </body>"""
+    return f'<camera name="first_person" pos="{numbers(pos)}" euler="{numbers(fp["euler"])}" fovy="{fp["fovy"]:g}"/>'
 
 
-def hand_camera_xml() -> str:
-    """Mocap body ``hand_camera`` holding the hand scene's ``first_person`` camera, apart from the hand.
+HAND_START = (1.3, 0.3, 0.66)
+"""Where the hand scenes' hand is built (demos move it at once)."""
+HAND_CAMERA_POS = (FIRST_PERSON["pos"][0], FIRST_PERSON["pos"][1], FIRST_PERSON["pos"][2] - GRASP_OFFSET)
+"""The egocentric camera in the hand frame: where it is on the gripper, relative to the tool-centre point."""
 
-    Placed at the palm centre with the gripper's fixed orientation (``HandScene.set_body("hand", ...)``
-    moves it along), so the view matches the robot's egocentric camera even when the hand turns.
+
+def _hand_xml(style: SceneStyle, task: str) -> str:
+    """The hand scene's hand: with the egocentric camera on it (Reach), or on the mocap body ``hand_camera``.
+
+    Push's and Peg in Box's hands turn about z while pushing; ``hand_camera`` is placed at the palm centre with
+    the gripper's fixed orientation (``HandScene.set_body("hand", ...)`` moves it along), so the view keeps the
+    robot's egocentric heading.
     """
-    fp = FIRST_PERSON
-    cam_pos = (fp["pos"][0], fp["pos"][1], fp["pos"][2] - GRASP_OFFSET)
-    return (f'    <body name="hand_camera" mocap="true" pos="1.3 0.3 0.66" quat="{_f(GRIPPER_QUAT)}">\n'
-            f'      <camera name="first_person" pos="{_f(cam_pos)}" euler="{_f(fp["euler"])}" fovy="{fp["fovy"]:g}"/>\n'
-            f'    </body>')
+    if task == "reach":
+        camera = _first_person_xml(HAND_CAMERA_POS)
+        return hand_body_xml(style.skin_rgb, style.sleeve_rgb, pos=HAND_START, camera=camera)
+    return (hand_body_xml(style.skin_rgb, style.sleeve_rgb, pos=HAND_START) + "\n"
+            f'    <body name="hand_camera" mocap="true" pos="{numbers(HAND_START)}" quat="{numbers(GRIPPER_QUAT)}">\n'
+            f"      {_first_person_xml(HAND_CAMERA_POS)}\n"
+            "    </body>")
 
 
 def build_scene_xml(options: SceneOptions | None = None) -> str:
@@ -478,7 +446,7 @@ def build_scene_xml(options: SceneOptions | None = None) -> str:
     s = o.style
     tp = THIRD_PERSON
     robot_contacts = o.agent == "xarm" and o.task != "reach"
-    contact_flag = "" if (o.contacts or robot_contacts) else '<flag contact="disable"/>'
+    contact_flag = "" if robot_contacts else '<flag contact="disable"/>'
     table_contact = ' contype="2" conaffinity="1"' if robot_contacts else ""
     legs = []
     for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
@@ -486,13 +454,12 @@ def build_scene_xml(options: SceneOptions | None = None) -> str:
         y = TABLE_POS[1] + sy * (TABLE_HALF[1] - 0.04)
         h = (TABLE_POS[2] - TABLE_HALF[2]) / 2
         legs.append(f'      <geom name="table_leg{i}" type="box" size="0.025 0.025 {h:.5g}" '
-                    f'pos="{_f((x - TABLE_POS[0], y - TABLE_POS[1], h - TABLE_POS[2]))}" rgba="{_rgba(s.table_rgb)}"/>')
+                    f'pos="{numbers((x - TABLE_POS[0], y - TABLE_POS[1], h - TABLE_POS[2]))}" '
+                    f'rgba="{rgba(s.table_rgb)}"/>')
     if o.agent == "xarm":
         agent = _arm_xml(o.robot_mount, o.task, s)
-    elif o.task == "reach":
-        agent = _hand_xml(s)
-    else:  # push / peg: the hand turns about z while pushing; its egocentric camera keeps the gripper's heading
-        agent = hand_body_xml(s, camera=False) + "\n" + hand_camera_xml()
+    else:
+        agent = _hand_xml(s, o.task)
     objects = ""
     if o.task == "push":
         objects = cube_xml(s, dynamic=o.agent == "xarm")
@@ -513,13 +480,13 @@ def build_scene_xml(options: SceneOptions | None = None) -> str:
     </body>"""
     if objects:
         goal = "\n" + objects + goal
-    mocap = (f'    <body name="ee_mocap" mocap="true" pos="1.3 0.3 0.8" quat="{_f(EE_QUAT)}">'
+    mocap = (f'    <body name="ee_mocap" mocap="true" pos="1.3 0.3 0.8" quat="{numbers(EE_QUAT)}">'
              f'<site name="ee_target" size="0.005" group="3"/></body>') if o.agent == "xarm" else ""
     pedestal = ""
     if o.agent == "xarm":
         mx, my, mz = o.robot_mount
         pedestal = (f'    <geom name="pedestal" type="box" size="0.12 0.12 {mz / 2:.5g}" '
-                    f'pos="{_f((mx, my, mz / 2))}" rgba="0.3 0.3 0.32 1"/>')
+                    f'pos="{numbers((mx, my, mz / 2))}" rgba="0.3 0.3 0.32 1"/>')
     equality = ('  <equality>\n    <weld name="ee_weld" body1="ee_mocap" body2="link7" relpose="0 0 0 1 0 0 0" '
                 'solref="0.01 1" solimp="0.95 0.99 0.001"/>\n  </equality>') if o.agent == "xarm" else ""
     ld = np.asarray(s.light_dir, dtype=float)
@@ -541,12 +508,12 @@ def build_scene_xml(options: SceneOptions | None = None) -> str:
     </default>
   </default>
   <worldbody>
-    <light name="sun" directional="true" castshadow="false" pos="1.5 0.3 3" dir="{_f(ld)}"
-           diffuse="{_f([s.light_diffuse] * 3)}" specular="0 0 0"/>
-    <geom name="floor" type="plane" size="3 3 0.1" rgba="{_rgba(s.floor_rgb)}"{table_contact}/>
-    <camera name="third_person" pos="{_f(tp["pos"])}" euler="{_f(tp["euler"])}" fovy="{tp["fovy"]:g}"/>
-    <body name="table" pos="{_f(TABLE_POS)}">
-      <geom name="table_top" type="box" size="{_f(TABLE_HALF)}" rgba="{_rgba(s.table_rgb)}"{table_contact}/>
+    <light name="sun" directional="true" castshadow="false" pos="1.5 0.3 3" dir="{numbers(ld)}"
+           diffuse="{numbers([s.light_diffuse] * 3)}" specular="0 0 0"/>
+    <geom name="floor" type="plane" size="3 3 0.1" rgba="{rgba(s.floor_rgb)}"{table_contact}/>
+    <camera name="third_person" pos="{numbers(tp["pos"])}" euler="{numbers(tp["euler"])}" fovy="{tp["fovy"]:g}"/>
+    <body name="table" pos="{numbers(TABLE_POS)}">
+      <geom name="table_top" type="box" size="{numbers(TABLE_HALF)}" rgba="{rgba(s.table_rgb)}"{table_contact}/>
 {chr(10).join(legs)}
     </body>
 {pedestal}

@@ -24,11 +24,11 @@ from irlbench.tasks.pusher.state_pusher import StatePusherEnv
 from irlbench.tasks.xarm.peg_in_box import PegInBoxEnv
 from irlbench.tasks.xarm.push import PushEnv
 from irlbench.tasks.xarm.reach import ReachEnv
+from irlbench.tasks.xarm.scene import GRASP_OFFSET
 
-COMMON_INFO_KEYS = frozenset({"success", "is_success", "score", "env_reward", "distance", "boxes"})
-CONTACT_INFO_KEYS = frozenset({"success_05", "success_15", "unstable"})
-"""Also in the info of the tasks with contacts (all but Reach): this step's success at the logged thresholds, and
-whether the simulation went unstable."""
+COMMON_INFO_KEYS = frozenset({"success", "is_success", "score", "env_reward", "distance", "unstable", "boxes"})
+CONTACT_INFO_KEYS = frozenset({"success_05", "success_15"})
+"""Also in the info of the tasks with contacts (all but Reach): this step's success at the logged thresholds."""
 TABLE_INFO_KEYS = frozenset({"table_contact", "table_force", "table_collision"})
 """Also in Peg in Box's info: the peg pressed onto the table (appendix A's failure)."""
 
@@ -44,6 +44,35 @@ def _peg_info(info: dict) -> None:
 
 def _pusher_info(info: dict) -> None:
     assert info["env_reward"] in (0.0, 1.0) and info["indicator"] == (info["distance"] < 0.03)
+
+
+# Each task's env put where a hand demo's scene was at its first state (the hand and the objects still there), from
+# the demo's meta where it records the place: ``hand_start_in_env(env, demo) -> the env's observation there``.
+
+
+def _reach_hand_start(env: ReachEnv, demo: Trajectory) -> np.ndarray:
+    m = demo.meta
+    return env.reset(seed=0, options={"start_xy": m["start_xyz"][:2], "goal_xy": m["goal_xy"]})[0]
+
+
+def _push_hand_start(env: PushEnv, demo: Trajectory) -> np.ndarray:
+    m = demo.meta
+    options = {"start_xy": m["start_xyz"][:2], "object_xy": m["object_xy"], "goal_xy": m["goal_xy"]}
+    return env.reset(seed=0, options=options)[0]
+
+
+def _peg_hand_start(env: PegInBoxEnv, demo: Trajectory) -> np.ndarray:
+    # The meta's start is the held object's; the palm's is the state's own (the mocap target is 0.172 above it).
+    palm = demo.states[0, 0:3].astype(np.float64)
+    options = {"start_xyz": palm + (0.0, 0.0, GRASP_OFFSET), "box_xy": demo.meta["box_xy"]}
+    return env.reset(seed=0, options=options)[0]
+
+
+def _pusher_hand_start(env: StatePusherEnv, demo: Trajectory) -> np.ndarray:
+    # The meta has no hand start: the palm's is the state's own.
+    m = demo.meta
+    options = {"hand_xy": demo.states[0, 0:2], "puck_xy": m["puck_xy"], "goal_xy": m["goal_xy"]}
+    return env.reset(seed=0, options=options)[0]
 
 
 @dataclass(frozen=True)
@@ -63,12 +92,19 @@ class Case:
     success_rate: float
     """The least success rate of the expert (40 RL episodes) and of each demonstrator."""
     demonstrators: tuple[str, ...]
+    hand_start_in_env: Callable[[Any, Trajectory], np.ndarray]
+    """The env's observation with its effector, goal and objects where a hand demo's scene had them at its start."""
+    xy_option: str = "goal_xy"
+    """A ``reset`` option that places something at an (x, y)."""
+    held_object_entries: tuple[int, ...] = ()
+    """State entries a hand demo fills otherwise than the env can: the object a hand holds beside its palm (the
+    robot's peg hangs 8 cm under the gripper, its frame turned with the gripper's)."""
     check_info: Callable[[dict], None] = _no_more_checks
     """The task's own checks of an ``info``, after :func:`check_info`'s."""
     clip_options: dict[str, Any] | None = None
     """``reset`` options for the action-clipping check: room to move along every axis."""
-    blow_up_joint: str | None = None
-    """A joint whose absurd speed must end the episode as unstable; None: the env has no instability handling."""
+    blow_up_joint: str = ""
+    """A joint whose absurd speed must end the episode as unstable."""
     absurd_spin: tuple[int, float] | None = None
     """(dof offset from ``blow_up_joint``'s first dof, speed): a finite speed that must end the episode too."""
 
@@ -88,7 +124,9 @@ CASES = (
         info_keys=COMMON_INFO_KEYS,
         success_rate=0.95,
         clip_options={"start_xy": (1.45, 0.3)},
+        blow_up_joint="joint1",
         demonstrators=("hand", "xarm"),
+        hand_start_in_env=_reach_hand_start,
     ),
     Case(
         spec="xarm/push",
@@ -104,6 +142,7 @@ CASES = (
         blow_up_joint="object_joint",
         absurd_spin=(3, 5000.0),
         demonstrators=("hand", "xarm"),
+        hand_start_in_env=_push_hand_start,
     ),
     Case(
         spec="xarm/peg-in-box",
@@ -118,6 +157,9 @@ CASES = (
         check_info=_peg_info,
         blow_up_joint="chain1_joint",
         demonstrators=("hand", "xarm"),
+        hand_start_in_env=_peg_hand_start,
+        xy_option="box_xy",
+        held_object_entries=(9, 10, 11, 12, 13, 14, 15, 23, 24),
     ),
     Case(
         spec="mujoco/state-pusher",
@@ -133,9 +175,9 @@ CASES = (
         blow_up_joint="puck_joint",
         absurd_spin=(5, 3000.0),
         demonstrators=("hand", "effector"),
+        hand_start_in_env=_pusher_hand_start,
     ),
 )
-UNSTABLE_CASES = tuple(c for c in CASES if c.blow_up_joint)
 DEMO_CASES = [pytest.param(c, d, id=f"{c}-{d}") for c in CASES for d in c.demonstrators]
 
 

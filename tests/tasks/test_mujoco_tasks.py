@@ -21,7 +21,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from irlbench.tasks import ShapeError, UnknownNameError, get_task
 
-from tests.tasks.mujoco_cases import CASES, DEMO_CASES, UNSTABLE_CASES, Case, check_info, recorded_demos
+from tests.tasks.mujoco_cases import CASES, DEMO_CASES, Case, check_info, recorded_demos
 
 each_task = pytest.mark.parametrize("case", CASES, ids=str)
 
@@ -121,6 +121,18 @@ def test_unknown_names_are_errors(case: Case):
 
 
 @each_task
+def test_bad_reset_options_are_errors(case: Case):
+    env = case.env_class()
+    key = case.xy_option
+    for bad in ((1.5, np.nan), (1.5, 0.3, 0.0), "far"):
+        with pytest.raises(ValueError, match=f"{key} must be 2 finite numbers, got"):
+            env.reset(seed=0, options={key: bad})
+    _, info = env.reset(seed=0, options={key: None})  # None: drawn as without the option
+    assert not info["unstable"]
+    env.close()
+
+
+@each_task
 def test_action_validation(case: Case):
     n = case.action_dim
     env = case.env_class()
@@ -146,7 +158,7 @@ def test_action_validation(case: Case):
     b.close()
 
 
-@pytest.mark.parametrize("case", UNSTABLE_CASES, ids=str)
+@each_task
 def test_unstable_simulation_ends_the_episode(case: Case):
     env = case.env_class()
     zero = np.zeros(case.action_dim, np.float32)
@@ -230,6 +242,20 @@ def test_demos_keep_the_trajectory_contract(case: Case, demonstrator: str):
         assert t.meta["duration_s"] == pytest.approx(T * case.dt) and t.meta["fps"] == round(1 / case.dt)
         json.dumps(t.meta)
         assert np.all(t.boxes[:, :, 2:] > t.boxes[:, :, :2])
+
+
+@each_task
+def test_hand_demo_states_are_the_env_observation(case: Case):
+    """A hand demo's first state is the env's own observation with the effector, goal and objects where the demo's
+    scene had them (all at rest): the hand demonstrator records the env's layout, entry by entry. The robot's
+    demos record the env's observations themselves."""
+    env = case.env_class()
+    same = np.setdiff1d(np.arange(case.obs_dim), case.held_object_entries)
+    for demo in recorded_demos(case.spec, "hand")[:10]:
+        obs = case.hand_start_in_env(env, demo)
+        assert obs.shape == demo.states[0].shape
+        np.testing.assert_allclose(obs[same], demo.states[0, same], atol=1e-4)  # the meta rounds to 4 decimals
+    env.close()
 
 
 @pytest.mark.parametrize(("case", "demonstrator"), DEMO_CASES)

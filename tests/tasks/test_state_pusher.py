@@ -10,8 +10,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import (also 
 
 import numpy as np
 import pytest
+from irlbench.tasks.mujoco.hand import HandScene
 from irlbench.tasks.pusher import state_pusher as S
-from irlbench.tasks.xarm.hand import HandScene
 
 from tests.tasks.mujoco_cases import env_fixture, recorded_demos, task_fixture
 
@@ -113,9 +113,10 @@ def test_boxes_and_views(env):
     for _ in range(10):
         env.step(np.array([0.3, 1.0], np.float32))
     boxes = env.boxes()
-    scene = HandScene(task="pusher", xml=S.build_pusher_xml(agent="hand"))
+    scene = HandScene(S.build_pusher_xml(agent="hand"))
     scene.set_body("puck", env.puck_pos, env.data.xquat[env._puck_body])
-    scene.set_body("goal", env.goal_pos, forward=True)
+    scene.set_body("goal", env.goal_pos)
+    scene.forward()
     np.testing.assert_allclose(scene.geom_box("puck_geom"), boxes[1], atol=1e-5)
     np.testing.assert_allclose(scene.geom_box("goal_marker", min_z=0.0), boxes[2], atol=1e-5)
     scene.close()

@@ -9,9 +9,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import (also 
 
 import numpy as np
 import pytest
+from irlbench.tasks.mujoco.hand import HandScene
 from irlbench.tasks.xarm import peg_in_box as G
-from irlbench.tasks.xarm.hand import HandScene
-from irlbench.tasks.xarm.scene import BOX_GOAL_OFFSET, BOX_WALLS, GRASP_OFFSET
+from irlbench.tasks.xarm.scene import BOX_GOAL_OFFSET, BOX_WALLS, GRASP_OFFSET, SceneOptions, build_scene_xml
 
 from tests.tasks.mujoco_cases import env_fixture, recorded_demos, task_fixture
 
@@ -143,9 +143,10 @@ def test_boxes_match_the_hand_scene(env):
     env.reset(seed=2)
     _still(env, 3)
     boxes = env.boxes()
-    scene = HandScene(task="peg")
+    scene = HandScene(build_scene_xml(SceneOptions(agent="hand", task="peg")))
     scene.set_body("box", env.data.mocap_pos[env._box])
-    scene.set_body("peg", env.peg_pos, env.data.xquat[env._peg_body], forward=True)
+    scene.set_body("peg", env.peg_pos, env.data.xquat[env._peg_body])
+    scene.forward()
     np.testing.assert_allclose(scene.geom_box("peg_geom"), boxes[0], atol=1e-5)
     np.testing.assert_allclose(scene.geom_box(BOX_WALLS), boxes[1], atol=1e-5)
     assert boxes[1, 2] - boxes[1, 0] > boxes[0, 2] - boxes[0, 0]  # the box is wider than the peg
@@ -153,6 +154,25 @@ def test_boxes_match_the_hand_scene(env):
 
 
 # --- demonstrators ----------------------------------------------------------------------------
+
+
+def _upright(quat: np.ndarray) -> bool:
+    """Whether a (w, x, y, z) rotation keeps the body's axis vertical (up or down): |R[2, 2]| = 1."""
+    _, x, y, _ = quat
+    return abs(1.0 - 2.0 * (x * x + y * y)) > 0.999
+
+
+def test_hand_demo_states_hold_the_object_in_the_peg_entries(env):
+    # The hand holds its object beside the palm, the robot's peg hangs under the gripper: these entries are the held
+    # object's, with the distances following them (the layout the env writes; see test_mujoco_tasks).
+    for demo in recorded_demos(SPEC, "hand")[:10]:
+        s = demo.states.astype(np.float64)
+        assert s[0, 9:12] == pytest.approx(demo.meta["start_xyz"], abs=1e-4)  # where the object starts
+        np.testing.assert_allclose(s[:, 23], [G.distance3(p, g) for p, g in zip(s[:, 9:12], s[:, 6:9])], atol=2e-4)
+        np.testing.assert_allclose(s[:, 24], [G.distance3(e, p) for e, p in zip(s[:, 0:3], s[:, 9:12])], atol=2e-4)
+        assert all(_upright(q) for q in s[:, 12:16])  # the object stands upright in the hand
+    env.reset(seed=0)
+    assert _upright(_still(env)[12:16].astype(np.float64))  # as the robot's peg hangs (its frame turned, z down)
 
 
 @pytest.mark.parametrize("demonstrator", ["hand", "xarm"])

@@ -9,10 +9,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import (also 
 
 import numpy as np
 import pytest
+from irlbench.tasks.mujoco.camera import camera_matrix
+from irlbench.tasks.mujoco.hand import HandScene
 from irlbench.tasks.xarm import push as P
-from irlbench.tasks.xarm.camera import camera_matrix
-from irlbench.tasks.xarm.hand import HandScene
-from irlbench.tasks.xarm.scene import TABLE_TOP_Z
+from irlbench.tasks.xarm.arm import EFFECTOR_BOX_HALF, GOAL_CENTRE, GOAL_RANGE, START_CENTRE, START_HIGH, START_LOW
+from irlbench.tasks.xarm.scene import TABLE_TOP_Z, SceneOptions, build_scene_xml
 
 from tests.tasks.mujoco_cases import env_fixture, recorded_demos, task_fixture
 
@@ -87,9 +88,9 @@ def test_start_states_are_pushable():
     rejected = 0
     rng = np.random.default_rng(0)
     for _ in range(2000):  # the reference's ranges, before the redraw
-        s = P.START_CENTRE + rng.uniform(P.START_LOW, P.START_HIGH)
+        s = START_CENTRE + rng.uniform(START_LOW, START_HIGH)
         o = P.OBJECT_CENTRE + rng.uniform(P.OBJECT_LOW, P.OBJECT_HIGH)
-        g = P.GOAL_CENTRE + rng.uniform(-P.GOAL_RANGE, P.GOAL_RANGE)
+        g = GOAL_CENTRE + rng.uniform(-GOAL_RANGE, GOAL_RANGE)
         rejected += not P.push_start_ok(s, o, g)
     assert 0.2 < rejected / 2000 < 0.6
     for seed in range(30):
@@ -138,13 +139,14 @@ def test_boxes_follow_the_objects_and_match_the_hand_scene(env):
     for k, point in ((0, env.effector_pos), (1, env.object_pos)):
         h = P3 @ np.append(point, 1.0)
         assert (boxes[k, :2] + boxes[k, 2:]) / 2 == pytest.approx(h[:2] / h[2], abs=4e-3)
-    scene = HandScene(task="push")
+    scene = HandScene(build_scene_xml(SceneOptions(agent="hand", task="push")))
     scene.set_body("goal", env.goal_pos)
     scene.set_body("object", env.object_pos, env.data.xquat[env._obj_body])
-    scene.set_body("hand", env.effector_pos, forward=True)
+    scene.set_body("hand", env.effector_pos)
+    scene.forward()
     np.testing.assert_allclose(scene.geom_box("object_geom"), boxes[1], atol=1e-5)
     np.testing.assert_allclose(scene.geom_box("goal_marker", min_z=TABLE_TOP_Z), boxes[2], atol=1e-5)
-    np.testing.assert_allclose(scene.effector_box(), boxes[0], atol=1e-5)
+    np.testing.assert_allclose(scene.effector_box(EFFECTOR_BOX_HALF), boxes[0], atol=1e-5)
     frames = env.render_views(("third_person", "first_person"), 48)
     assert frames.shape == (2, 48, 48, 3) and all(f.std() > 5 for f in frames)
     scene.close()

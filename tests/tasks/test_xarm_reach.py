@@ -11,11 +11,12 @@ import mujoco
 import numpy as np
 import pytest
 from irlbench.tasks.demos import DemoRequest, Trajectory, collect_demos
+from irlbench.tasks.mujoco.camera import camera_matrix
+from irlbench.tasks.mujoco.hand import HAND_QUAT, HandScene
 from irlbench.tasks.xarm import reach as R
-from irlbench.tasks.xarm.camera import camera_matrix
-from irlbench.tasks.xarm.hand import HandScene
+from irlbench.tasks.xarm.arm import EFFECTOR_BOX_HALF, MOCAP_Z
 from irlbench.tasks.xarm.kinematics import ArmIK
-from irlbench.tasks.xarm.scene import GRASP_OFFSET, SceneOptions, SceneStyle, build_scene_xml
+from irlbench.tasks.xarm.scene import GRASP_OFFSET, TABLE_TOP_Z, SceneOptions, SceneStyle, build_scene_xml
 
 from tests.tasks.mujoco_cases import env_fixture, recorded_demos, task_fixture
 
@@ -91,7 +92,7 @@ def test_workspace_clamp(env):
     env.reset(seed=0, options={"start_xy": (1.30, 0.44)})
     env.step(np.array([0.0, 1.0]))
     env.step(np.array([0.0, 1.0]))
-    assert env.mocap_pos[1] == pytest.approx(0.49) and env.mocap_pos[2] == pytest.approx(R.MOCAP_Z)
+    assert env.mocap_pos[1] == pytest.approx(0.49) and env.mocap_pos[2] == pytest.approx(MOCAP_Z)
 
 
 def test_workspace_reachable_with_gripper_down():
@@ -101,12 +102,14 @@ def test_workspace_reachable_with_gripper_down():
     down = np.array([0.0, 0.0, -1.0])
     for x in np.linspace(1.2, 1.7, 6):
         for y in np.linspace(0.1, 0.5, 5):
-            err = ik.solve(data, np.array([x, y, R.MOCAP_Z]), iters=300)
+            err = ik.solve(data, np.array([x, y, MOCAP_Z]), iters=300)
             assert err < 1e-3, (x, y, err)
             z_axis = data.body("gripper").xmat.reshape(3, 3)[:, 2]
             assert z_axis @ down > 0.999
+            # the hand scenes' hand frame is this gripper frame, so the egocentric views match
+            assert abs(data.body("gripper").xquat @ np.array(HAND_QUAT)) > 0.999
             tcp = data.site("grasp").xpos
-            assert tcp == pytest.approx([x, y, R.MOCAP_Z - GRASP_OFFSET], abs=1.5e-3)
+            assert tcp == pytest.approx([x, y, MOCAP_Z - GRASP_OFFSET], abs=1.5e-3)
 
 
 def test_arm_tracks_the_mocap(env):
@@ -141,10 +144,16 @@ def test_hand_and_robot_boxes_agree(env):
     env.reset(seed=4)
     for _ in range(3):
         env.step(np.array([1.0, 0.3]))
-    scene = HandScene()
-    scene.set_pose(env.effector_pos, env.goal_pos)
-    np.testing.assert_allclose(scene.boxes(), env.boxes(), atol=1e-5)
-    assert scene.palm == pytest.approx(env.effector_pos)
+    scene = HandScene(build_scene_xml(SceneOptions(agent="hand")))
+    scene.set_body("hand", env.effector_pos)
+    scene.set_body("goal", env.goal_pos)
+    scene.forward()
+    hand_boxes = [scene.effector_box(EFFECTOR_BOX_HALF), scene.geom_box("goal_marker", min_z=TABLE_TOP_Z)]
+    np.testing.assert_allclose(np.stack(hand_boxes), env.boxes(), atol=1e-5)
+    assert scene.data.site("palm").xpos == pytest.approx(env.effector_pos)
+    # the egocentric camera sits alike relative to the effector point on the gripper and on the hand
+    offset_robot = env.data.cam("first_person").xpos - env.effector_pos
+    assert scene.data.cam("first_person").xpos - env.effector_pos == pytest.approx(offset_robot, abs=2e-3)
 
 
 def test_renders_are_top_down_and_boxes_cover_the_goal(env):

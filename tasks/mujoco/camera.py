@@ -16,9 +16,6 @@ import math
 import mujoco
 import numpy as np
 
-EFFECTOR_HALF_SIZE = 0.025
-"""Half-size (m) of the axis-aligned cube around the effector point whose projection is its box."""
-
 _UNIT_CUBE = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
 
 
@@ -58,7 +55,6 @@ class Projector:
         self.camera = camera
         self.cam_id = model.camera(camera).id
         self.aspect = float(aspect)
-        self.P = np.zeros((3, 4))
         self._M = np.zeros((3, 3))
         self._o = np.zeros(3)
         self._cube_offsets = np.zeros((8, 3))
@@ -67,7 +63,6 @@ class Projector:
         # Normalised image: height 1, width ``aspect`` pixels-worth, then x divided by ``aspect``.
         P = camera_matrix(self.model, data, self.cam_id, width=self.aspect, height=1.0)
         P[0] /= self.aspect
-        self.P = P
         self._M = np.ascontiguousarray(P[:, :3].T)
         self._o = P[:, 3].copy()
         self._cube_offsets = _UNIT_CUBE @ self._M
@@ -76,10 +71,6 @@ class Projector:
         """(..., 3) world points -> (..., 2) normalised (x = column, y = row from the top)."""
         h = points @ self._M + self._o
         return h[..., :2] / h[..., 2:3]
-
-    def depth(self, points: np.ndarray) -> np.ndarray:
-        """Distance along the optical axis (positive in front of the camera)."""
-        return points @ self._M[:, 2] + self._o[2]
 
     def box(self, corners: np.ndarray) -> np.ndarray:
         """(..., K, 3) corner sets -> (..., 4) float32 normalised (x1, y1, x2, y2) of their projections."""
@@ -100,8 +91,8 @@ class Projector:
         v = (h[:, 1] / h[:, 2]).tolist()
         return np.array((min(u), min(v), max(u), max(v)), dtype=np.float32)
 
-    def cube_box(self, centre: np.ndarray, half: float = EFFECTOR_HALF_SIZE) -> np.ndarray:
-        """Box of an axis-aligned cube of half-size ``half`` around a 3-D point (the effector box)."""
+    def cube_box(self, centre: np.ndarray, half: float) -> np.ndarray:
+        """(4,) float32 box of an axis-aligned cube of half-size ``half`` around a 3-D point (an effector's box)."""
         # Homogeneous image coordinates are linear in the point: the centre's plus fixed corner offsets.
         h = (centre @ self._M + self._o) + half * self._cube_offsets
         uv = h[:, :2] / h[:, 2:3]
@@ -111,7 +102,7 @@ class Projector:
         return out
 
 
-def cube_corners(centre: np.ndarray, half: float = EFFECTOR_HALF_SIZE) -> np.ndarray:
+def cube_corners(centre: np.ndarray, half: float) -> np.ndarray:
     """(8, 3) corners of an axis-aligned cube around ``centre``."""
     return np.asarray(centre, dtype=np.float64) + half * _UNIT_CUBE
 

@@ -4,9 +4,6 @@
 which is what the reference gets by reversing mujoco-py's rows; the tests check it against the
 camera projection. Shadows, reflections and the skybox are switched off per scene (and
 multisampling in the MJCF) because software GL is ~10x faster without them.
-
-:class:`ViewsEnv` is the camera side the MuJoCo task envs share (xArm Reach, Push, Peg in Box and
-the state Pusher): their rendering arguments, ``render``, ``render_views`` and ``close``.
 """
 
 from __future__ import annotations
@@ -14,10 +11,8 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 
-import gymnasium as gym
 import mujoco
 import numpy as np
-from irlbench.tasks.xarm.camera import Projector
 
 _OFF_FLAGS = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
 
@@ -71,48 +66,3 @@ class ViewRenderer:
             self.close()
         except Exception:
             pass
-
-
-class ViewsEnv(gym.Env):
-    """The camera side of a MuJoCo task env: its rendering arguments, renders and the boxes' camera.
-
-    Subclasses set ``metadata`` and ``views`` (their camera names), call :meth:`_init_views` first
-    thing in ``__init__`` and then set ``self._views`` (a :class:`ViewRenderer` of their model) and
-    ``self._projector`` (the third-person ``Projector`` their boxes use).
-    """
-
-    views: tuple[str, ...] = ()
-
-    def _init_views(self, render_mode: str | None, frame_views: Sequence[str], image_size: int) -> None:
-        """Check and keep the rendering arguments; a bad one raises ``ValueError`` before anything is built."""
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"unsupported render_mode {render_mode!r}; supported: rgb_array or None")
-        frame_views = tuple(frame_views)
-        for v in frame_views:
-            if v not in self.views:
-                raise ValueError(f"unknown camera view {v!r}; known: {', '.join(self.views)}")
-        if int(image_size) < 1:
-            raise ValueError(f"image_size must be a positive integer, got {image_size!r}")
-        self.render_mode = render_mode
-        self.frame_views = frame_views
-        self.image_size = int(image_size)
-
-    def render(self) -> np.ndarray | None:
-        if self.render_mode != "rgb_array":
-            return None
-        return self.render_views(("third_person",), self.image_size)[0]
-
-    def close(self) -> None:
-        self._views.close()
-
-    def render_views(self, views: Sequence[str], size: int) -> np.ndarray:
-        """(V, size, size, 3) uint8 renders of the current state, rows top-down."""
-        for v in views:
-            if v not in self.views:
-                raise ValueError(f"unknown camera view {v!r}; known: {', '.join(self.views)}")
-        return self._views.render(self.data, tuple(views), int(size))
-
-    @property
-    def projector(self) -> Projector:
-        """The third-person camera projection the boxes use."""
-        return self._projector

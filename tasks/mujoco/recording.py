@@ -1,28 +1,41 @@
-"""What the MuJoCo tasks share as tasks: the Task wrapper and the robot demonstrator's recording loop.
+"""Recording demonstrations of the MuJoCo tasks: the robot demonstrator's loop and what every demo shares.
 
-xArm Reach, Push and Peg in Box and the state Pusher are each an env, a scripted expert and two
-demonstrators: ``hand`` (a scripted human-like hand in a robot-free scene) and a robot (``xarm`` or
-``effector``: the expert, at a pace drawn per episode, on the env). :class:`MujocoTask` wires them
-into the :class:`~irlbench.tasks.base.Task` contract; the robot demonstrators record with
-:func:`record_expert_demo`. What is task-specific (env, expert, the demonstrators' motions, paces,
-lengths and meta) stays in the task modules.
+A robot demonstrator (``xarm``, ``effector``) is the task's scripted expert, at a pace drawn per episode, on the
+env: :func:`record_expert_demo` runs it and keeps what the env observed. The hand demonstrators script their
+motion and pose a :class:`~irlbench.tasks.mujoco.hand.HandScene`; their states come from the same per-task
+state function as the env's observation.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.wrappers import TimeLimit
-from irlbench.tasks.base import Policy, Task, TaskSpec
+from irlbench.tasks.base import Policy
 from irlbench.tasks.demos import Trajectory
+
+
+def rounded(x: Any) -> Any:
+    """Floats rounded to 4 decimals for JSON meta (scalars and sequences)."""
+    if isinstance(x, (tuple, list, np.ndarray)):
+        return [round(float(v), 4) for v in x]
+    return round(float(x), 4)
 
 
 def empty_frames(steps: int, size: int) -> np.ndarray:
     """The frames of a demo recorded without views: (steps, 0, size, size, 3) uint8."""
     return np.zeros((steps, 0, size, size, 3), dtype=np.uint8)
+
+
+def hand_trajectory(frames: np.ndarray, boxes: np.ndarray, states: np.ndarray, actions: np.ndarray,
+                    env_rewards: np.ndarray, success: np.ndarray, *, spec: str, seed: int, meta: dict[str, Any]
+                    ) -> Trajectory:
+    """A ``hand`` demo from its arrays; ``success`` (T,) bool is latched, its scores; the demo succeeds at its end."""
+    return Trajectory(frames=frames, boxes=boxes, states=states, actions=actions, env_rewards=env_rewards,
+                      scores=success.astype(np.float32), success=bool(success[-1]), spec=spec,
+                      demonstrator="hand", seed=int(seed), meta=meta)
 
 
 def succeeded(prev_obs: np.ndarray | None, obs: np.ndarray, info: dict[str, Any]) -> bool:
@@ -91,52 +104,3 @@ def record_expert_demo(
         demonstrator=demonstrator,
         seed=int(seed),
     )
-
-
-class MujocoTask(Task):
-    """A MuJoCo task: its env in a TimeLimit, its scripted expert, a ``hand`` and a robot demonstrator.
-
-    Subclasses set the :class:`~irlbench.tasks.base.Task` attributes (``demonstrators`` is ``("hand", <robot>)``)
-    and the five below. The robot's demos all run on one unwrapped ``env_class()`` per task object.
-    """
-
-    gym_name: ClassVar[str]
-    """The gymnasium id (``irlbench/...``) of the env."""
-    env_class: ClassVar[type[gym.Env]]
-    """The env; ``make_env`` puts it in an ``episode_steps`` TimeLimit."""
-    expert_class: ClassVar[Callable[[], Policy]]
-    """The scripted expert, at its default settings."""
-    record_hand: ClassVar[Callable[..., Trajectory]]
-    """``record_hand(seed, views, image_size, spec=...)``: one ``hand`` demo (a staticmethod)."""
-    record_robot: ClassVar[Callable[..., Trajectory]]
-    """``record_robot(env, seed, views, image_size, spec=...)``: one robot demo on ``env`` (a staticmethod)."""
-
-    def __init__(self) -> None:
-        self._demo_env: gym.Env | None = None
-
-    def gym_id(self, spec: TaskSpec | str) -> str:
-        self.resolve(spec)
-        return self.gym_name
-
-    def make_env(
-        self, spec: TaskSpec | str, *, frame_views: tuple[str, ...] = (), image_size: int = 84, **kwargs: Any
-    ) -> gym.Env:
-        self.resolve(spec)
-        env = self.env_class(frame_views=self.check_views(tuple(frame_views)), image_size=image_size, **kwargs)
-        return TimeLimit(env, max_episode_steps=self.episode_steps)
-
-    def expert(self, spec: TaskSpec | str) -> Policy:
-        self.resolve(spec)
-        return self.expert_class()
-
-    def record_demo(
-        self, spec: TaskSpec | str, demonstrator: str, seed: int, *, views: tuple[str, ...] = (), image_size: int = 84
-    ) -> Trajectory:
-        spec = self.resolve(spec)
-        demonstrator = self.check_demonstrator(demonstrator)
-        views = self.check_views(tuple(views))
-        if demonstrator == "hand":
-            return self.record_hand(seed, views, image_size, spec=str(spec))
-        if self._demo_env is None:  # one env (and its renderers) for all robot demos of this task object
-            self._demo_env = self.env_class()
-        return self.record_robot(self._demo_env, seed, views, image_size, spec=str(spec))
