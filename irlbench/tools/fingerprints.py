@@ -1,9 +1,10 @@
-"""Fingerprints of demos and seeded rollouts, to prove a refactor changed no bytes.
+"""Fingerprints of demos, seeded rollouts and seeded reward fits, to prove a refactor changed no bytes.
 
 ``python -m irlbench.tools.fingerprints OUT.json`` writes, for every task spec and demonstrator, the
-content key of a few recorded demos (frames included) and a hash of a seeded random-action rollout
-(observations, rewards, infos' success/score/boxes, rendered frames). Run it before and after a
-change and compare the two files (``--compare BEFORE.json``): any difference names the task.
+content key of a few recorded demos (frames included), a hash of a seeded random-action rollout
+(observations, rewards, infos' success/score/boxes, rendered frames), and for every built-in method a
+hash of the weights and loss curve of a tiny seeded fit on xArm Reach hand demos. Run it before and
+after a change and compare the two files (``--compare BEFORE.json``): any difference names the piece.
 """
 
 from __future__ import annotations
@@ -52,6 +53,37 @@ def rollout_hash(spec: str, seed: int = 7, steps: int = 30, image_size: int = 32
     return _digest(*parts)
 
 
+TINY_FITS = {
+    "graphirl": {"iterations": 30, "num_frames": 8, "embedding_size": 8, "log_every": 10},
+    "xirl": {"encoder": "small_cnn", "image_size": 16, "iterations": 4, "num_frames": 6, "batch_size": 2,
+             "log_every": 2},
+    "tcn": {"encoder": "small_cnn", "image_size": 16, "iterations": 4, "num_frames": 10, "batch_size": 2,
+            "log_every": 2},
+    "lifs": {"encoder": "small_cnn", "image_size": 16, "iterations": 4, "num_frames": 6, "batch_size": 2,
+             "log_every": 2},
+}
+"""Fits of a few steps: enough to cover every line of each method's training loop, in seconds."""
+
+
+def fit_hashes() -> dict[str, str]:
+    import torch
+
+    from irlbench.methods.registry import get_learner
+
+    torch.set_num_threads(1)
+    demos = collect_demos(DemoRequest(spec="xarm/reach", n=4, seed=0, demonstrator="hand", views=("third_person",),
+                                      image_size=16))
+    out = {}
+    for method, config in TINY_FITS.items():
+        learner, curve = get_learner(method), []
+        model = learner.fit(demos, learner.make_config(config), seed=3,
+                            log=lambda step, values, curve=curve: curve.append((step, sorted(values.items()))))
+        tensors = sorted(model.tensors().items())
+        out[f"fit {method}"] = _digest(*(v.detach().cpu().numpy() for _, v in tensors),
+                                       np.frombuffer(repr(curve).encode(), np.uint8))
+    return out
+
+
 def fingerprints(specs: tuple[str, ...] = SPECS, n: int = 2, image_size: int = 32) -> dict[str, str]:
     out: dict[str, str] = {}
     for spec in specs:
@@ -65,6 +97,7 @@ def fingerprints(specs: tuple[str, ...] = SPECS, n: int = 2, image_size: int = 3
             except Exception as e:  # noqa: BLE001 - a demonstrator that needs trained experts: record why
                 out[f"demos {spec} {dem}"] = f"error: {type(e).__name__}"
         print(f"{spec}: done", file=sys.stderr, flush=True)
+    out.update(fit_hashes())
     return out
 
 
