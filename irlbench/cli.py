@@ -87,7 +87,7 @@ def cmd_fit(args) -> int:
     from irlbench.methods.fitting import FitSpec, fit_or_load, is_fitted, model_folder
     from irlbench.methods.registry import get_learner
     from irlbench.protocols.speed import reference_speed
-    from irlbench.reports.reward_curves import kendall_tau_on_demos
+    from irlbench.protocols.measure import kendall_tau_on_demos
     from irlbench.tasks import get_task
     from irlbench.tasks.demos import DemoSelection
 
@@ -114,32 +114,57 @@ def cmd_fit(args) -> int:
     return 0
 
 
+def _executor_factory(args):
+    """Starts the executor the flags ask for when the runner first has work (a finished protocol starts no Ray);
+    ``started`` holds it, for the caller to close."""
+    from irlbench.protocols.runner import RayExecutor, SerialExecutor
+
+    started: list = []
+
+    def start():
+        if not started:
+            started.append(SerialExecutor() if args.serial else RayExecutor(address=args.address,
+                                                                               num_cpus=args.workers))
+            print(f"{started[0].parallelism} worker(s)", file=sys.stderr)
+        return started[0]
+
+    return start, started
+
+
 def cmd_run(args) -> int:
     from irlbench.protocols.protocol import load_protocol
-    from irlbench.protocols.runner import RayExecutor, SerialExecutor, run_protocol, select_runs
+    from irlbench.protocols.runner import run_protocol, select_runs
 
     proto = load_protocol(args.protocol)
     runs = select_runs(proto.expand(args.profile), args.task or (), args.method or ())
-    executor = SerialExecutor() if args.serial else RayExecutor(address=args.address, num_cpus=args.workers)
-    print(f"{proto.name} at profile {args.profile}: {len(runs)} runs, "
-          f"{executor.parallelism} worker(s), results in {args.out}", file=sys.stderr)
-    summary = run_protocol(proto, args.profile, args.out, executor, progress=lambda p: print(p.line(), file=sys.stderr),
-                           allow_mixed=args.allow_mixed, tasks=args.task or (), methods=args.method or (),
-                           reuse=not args.no_reuse)
-    executor.close()
+    print(f"{proto.name} at profile {args.profile}: {len(runs)} runs, then their measurements; results in {args.out}",
+          file=sys.stderr)
+    start, started = _executor_factory(args)
+    try:
+        summary = run_protocol(proto, args.profile, args.out, start,
+                               progress=lambda p: print(p.line(), file=sys.stderr), allow_mixed=args.allow_mixed,
+                               tasks=args.task or (), methods=args.method or (), reuse=not args.no_reuse,
+                               refit_missing=args.refit_missing)
+    finally:
+        for executor in started:
+            executor.close()
     reused = f", {summary.reused} reused from other protocols" if summary.reused else ""
-    print(f"{summary.finished} runs finished, {summary.skipped} already done{reused}, {len(summary.failures)} failed "
-          f"({summary.seconds:.0f} s); results in {summary.folder}")
+    print(f"{summary.finished} runs finished, {summary.skipped} already done{reused}; {summary.measured} "
+          f"measurements made; {len(summary.failures)} failed ({summary.seconds:.0f} s); results in {summary.folder}")
+    command = " ".join([f"irlbench run {args.protocol} --profile {args.profile} --out {args.out}",
+                        *(f"--task {t}" for t in args.task or ()), *(f"--method {m}" for m in args.method or ())])
+    note = summary.missing_note(command)
+    if note:
+        print(note, file=sys.stderr)
     for what, err in summary.failures:
         print(f"FAILED {what}:\n  {err}", file=sys.stderr)
     return 1 if summary.failures else 0
 
 
 def cmd_report(args) -> int:
-    from irlbench.protocols.protocol import load_protocol
-    from irlbench.reports.report import make_report
+    from irlbench.reports.report import make_report  # reads records only: no env, torch or method code
 
-    path = make_report(load_protocol(args.protocol), args.profile, args.out, offline_check=not args.no_offline_check)
+    path = make_report(args.protocol, args.profile, args.out)
     print(f"report written to {path}")
     return 0
 
@@ -167,7 +192,6 @@ def cmd_reproduce(args) -> int:
     rc = cmd_run(args)
     if rc:
         print("some runs failed; the report covers the finished ones", file=sys.stderr)
-    args.no_offline_check = False
     return cmd_report(args) or rc
 
 
@@ -175,9 +199,10 @@ def cmd_regress(args) -> int:
     import tempfile
 
     from irlbench.protocols.protocol import load_protocol
-    from irlbench.protocols.runner import RayExecutor, SerialExecutor, iter_results, run_protocol
+    from irlbench.protocols.records import iter_results, read_protocol_record
+    from irlbench.protocols.runner import RayExecutor, SerialExecutor, run_protocol
     from irlbench.reports.regression import baseline_path, compare, read_baseline, write_baseline
-    from irlbench.reports.results import curves_frame, finals_frame
+    from irlbench.reports.tables import curves_frame, finals_frame
 
     proto = load_protocol(args.protocol)
     # Always a fresh folder: cached demos, models or results would hide the change under test.
@@ -186,7 +211,9 @@ def cmd_regress(args) -> int:
     executor = SerialExecutor() if args.serial else RayExecutor(address=args.address, num_cpus=args.workers)
     print(f"regression gate: {len(proto.expand(args.profile))} runs of {proto.name} at {args.profile} into {out}",
           file=sys.stderr)
-    summary = run_protocol(proto, args.profile, out, executor, progress=lambda p: print(p.line(), file=sys.stderr))
+    # The gate compares success rates only: no measurement stage.
+    summary = run_protocol(proto, args.profile, out, executor, progress=lambda p: print(p.line(), file=sys.stderr),
+                           measure=())
     executor.close()
     for what, err in summary.failures:
         print(f"FAILED {what}:\n  {err}", file=sys.stderr)
@@ -197,7 +224,8 @@ def cmd_regress(args) -> int:
             print("not updating the baseline: some runs failed", file=sys.stderr)
             return 1
         versions = next(iter(iter_results(out, proto.name, args.profile))).versions
-        print(f"baseline written to {write_baseline(proto, args.profile, finals, versions, path)}")
+        record = read_protocol_record(summary.folder)
+        print(f"baseline written to {write_baseline(record, args.profile, finals, versions, path)}")
         return 0
     result = compare(read_baseline(path), finals)
     print(result.render())
@@ -295,6 +323,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="train every run here, even one another protocol under --out has already computed")
         sp.add_argument("--task", action="append", help="only runs on this task spec prefix (repeatable)")
         sp.add_argument("--method", action="append", help="only runs of this method (repeatable)")
+        sp.add_argument("--refit-missing", action="store_true",
+                        help="fit again the reward models a measurement needs that are no longer in the cache "
+                             "(as long as the original fits took); without it such measurements are skipped")
         out_arg(sp)
         sp.set_defaults(fn=fn)
 
@@ -348,10 +379,11 @@ def build_parser() -> argparse.ArgumentParser:
     out_arg(sp)
     sp.set_defaults(fn=cmd_reward_check)
 
-    sp = sub.add_parser("report", help="tables and figures of a protocol's results")
+    sp = sub.add_parser("report", help="tables and figures of a protocol's results, from its records")
     sp.add_argument("protocol")
     sp.add_argument("--profile", default="smoke", choices=["smoke", "small", "paper"])
-    sp.add_argument("--no-offline-check", action="store_true", help="skip the held-out Kendall tau check")
+    sp.add_argument("--no-offline-check", action="store_true",
+                    help="no effect, kept for old scripts: the report measures nothing (`irlbench run` does)")
     out_arg(sp)
     sp.set_defaults(fn=cmd_report)
     return p

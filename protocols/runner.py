@@ -1,15 +1,19 @@
-"""Executing a protocol: demos, then reward models, then RL runs, each stage cached and resumable.
+"""Executing a protocol: demos, then reward models, then RL runs, then measurements; each stage cached and
+resumable.
 
 Layout under the output folder ``out``::
 
     out/cache/demos/<recipe>/           DemoSets, by the hash of what produced them
-    out/cache/models/<fit_key>/         fitted reward models (model.json, weights.pt, fit.json)
-    out/<protocol>/<profile>/protocol.json   which protocol version the results belong to
+    out/cache/models/<method>-<fit_key>/   fitted reward models (model.json, weights.pt, fit.json)
+    out/<protocol>/<profile>/protocol.json   the protocol record (``irlbench.protocols.records.ProtocolRecord``)
     out/<protocol>/<profile>/runs/<run_id>.json   one RunResult per finished run
+    out/<protocol>/<profile>/measurements/<kind>/<id>.json   one MeasureRecord per measurement
 
-A run whose result file exists is skipped, so an interrupted protocol resumes where it stopped.
+A run or measurement whose record exists is skipped, so an interrupted protocol resumes where it stopped.
 Demos and reward models are made once, in their own stage, before the RL runs that share them,
-so parallel workers never fit the same model twice.
+so parallel workers never fit the same model twice. Measurements (``irlbench.protocols.measure``) follow
+the runs; one whose reward model is no longer in the cache is skipped unless ``refit_missing`` says to fit
+it again.
 """
 
 from __future__ import annotations
@@ -20,16 +24,28 @@ import os
 import time
 import traceback
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from irlbench.methods.fitting import FitSpec, fit_or_load, is_fitted
+from irlbench.protocols.measure import PROTOCOL_MEASURES, plan_measurements
 from irlbench.protocols.protocol import Protocol
+from irlbench.protocols.records import (
+    MeasureRecord,
+    MeasureSpec,
+    ProtocolRecord,
+    iter_results,
+    measurement_path,
+    results_folder,
+)
 from irlbench.protocols.spec import RunResult, RunSpec, versions
 from irlbench.protocols.speed import reference_speed
 from irlbench.tasks.errors import ConfigError, IrlbenchError
+
+__all__ = ["Executor", "Progress", "ProtocolMismatchError", "RayExecutor", "RunSummary", "SerialExecutor",
+           "execute_run", "iter_results", "measure_stage", "results_folder", "run_protocol", "select_runs"]
 
 # --- the three stages, each a plain function a worker can run ----------------------------------
 
@@ -82,6 +98,10 @@ def _worker(kind: str, item: Any, cache: str) -> Any:
         return item.key
     if kind == "run":
         return execute_run(item, cache_path)
+    if kind == "measure":
+        from irlbench.protocols.measure import measure
+
+        return measure(item, cache_path)
     raise ValueError(f"unknown stage {kind!r}")
 
 
@@ -198,35 +218,71 @@ class RunSummary:
     seconds: float = 0.0
     reused: int = 0
     """Runs taken from another protocol's results (same computation, see ``RunSpec.work_id``)."""
+    measured: int = 0
+    """Measurements made now (those with a record are skipped)."""
+    measurements: list[MeasureSpec] = field(default_factory=list)
+    """Every measurement the selected runs call for, recorded or not (read their records by ``id``)."""
+    missing_models: list[MeasureSpec] = field(default_factory=list)
+    """Measurements skipped because their reward model is not in the cache (``refit_missing`` fits them)."""
+
+    def missing_note(self, command: str = "") -> str:
+        """What was skipped for want of a model, and how to get it; "" when nothing was."""
+        if not self.missing_models:
+            return ""
+        fits = {m.fit["key"] for m in self.missing_models if m.fit}
+        return (f"{len(self.missing_models)} measurement{'s' if len(self.missing_models) != 1 else ''} skipped: "
+                f"{len(fits)} reward model{'s are' if len(fits) != 1 else ' is'} not in the cache "
+                f"({self.folder.parent.parent / 'cache' / 'models'}; cleared, or fitted elsewhere). Rerun with "
+                f"--refit-missing to fit {'them' if len(fits) != 1 else 'it'} again (as long as the original fits "
+                f"took){f': {command} --refit-missing' if command else ''}; every measurement already recorded "
+                "is kept.")
 
 
 class ProtocolMismatchError(ConfigError):
     """The results folder holds runs of another version of the protocol."""
 
 
-def results_folder(out: Path, protocol: str, profile: str) -> Path:
-    return Path(out) / protocol / profile
+def protocol_record(proto: Protocol, profile: str, expected_runs: int | None = None) -> ProtocolRecord:
+    """The record a report reads instead of the protocol file (which needs the method registry to load)."""
+    from irlbench.methods.registry import get_learner
+
+    prof = proto.profile(profile)
+    presets = {}
+    for m in proto.methods:
+        preset = get_learner(m).preset(proto.preset_of(m, profile))
+        presets[m] = {"name": preset.name, "about": preset.about}
+    budgets = {"seeds": prof.seeds, "demos": prof.demos, "image_size": prof.image_size or proto.demo_image_size,
+               "total_steps": prof.rl.total_steps, "eval_episodes": prof.rl.eval_episodes,
+               "task_steps": {t: rl.total_steps for t, rl in prof.task_rl.items()}, "fit": prof.fit,
+               "measure": dict(prof.measure)}
+    return ProtocolRecord(name=proto.name, version=proto.version, fingerprint=proto.fingerprint(), profile=profile,
+                          file=Path(proto.path).name, description=proto.description, tasks=list(proto.tasks),
+                          methods=list(proto.methods), metric=proto.metric, figure=proto.figure,
+                          published=proto.published, deviations=list(proto.deviations),
+                          expected_runs=len(proto.expand(profile)) if expected_runs is None else expected_runs,
+                          budgets=budgets, presets=presets)
 
 
-def _check_folder(folder: Path, proto: Protocol, profile: str, allow_mixed: bool) -> None:
+def _check_folder(folder: Path, proto: Protocol, profile: str, allow_mixed: bool, expected_runs: int) -> None:
     meta_path = folder / "protocol.json"
-    meta = {"name": proto.name, "version": proto.version, "fingerprint": proto.fingerprint(), "profile": profile}
+    record = protocol_record(proto, profile, expected_runs)
     if meta_path.exists():
         old = json.loads(meta_path.read_text())
-        if old.get("fingerprint") != meta["fingerprint"] and not allow_mixed:
+        if old.get("fingerprint") != record.fingerprint and not allow_mixed:
             runs = sorted(p.stem for p in (folder / "runs").glob("*.json"))
             raise ProtocolMismatchError(
                 f"{folder} holds {len(runs)} runs of protocol {old.get('name')!r} version {old.get('version')} "
                 f"(fingerprint {old.get('fingerprint')}), not of the current version {proto.version} "
-                f"({meta['fingerprint']}); runs: {', '.join(runs[:5])}{' ...' if len(runs) > 5 else ''}. "
+                f"({record.fingerprint}); runs: {', '.join(runs[:5])}{' ...' if len(runs) > 5 else ''}. "
                 "Use another --out, or pass --allow-mixed to add to them anyway. Nothing was changed.")
-    folder.mkdir(parents=True, exist_ok=True)
-    meta_path.write_text(json.dumps(meta, indent=1))
+    record.save(folder)
 
 
-def select_runs(runs: list[RunSpec], tasks: Iterable[str] = (), methods: Iterable[str] = ()) -> list[RunSpec]:
-    """The runs on any of ``tasks`` (spec prefixes, e.g. ``xmagical/sweep-to-top:longstick``) and ``methods``."""
-    tasks, methods = tuple(tasks), tuple(methods)
+def select_runs(runs: list[RunSpec], tasks: Iterable[str] = (), methods: Iterable[str] = (),
+                seeds: Iterable[int] = ()) -> list[RunSpec]:
+    """The runs on any of ``tasks`` (spec prefixes, e.g. ``xmagical/sweep-to-top:longstick``), ``methods`` and
+    ``seeds`` (each empty: all)."""
+    tasks, methods, seeds = tuple(tasks), tuple(methods), tuple(seeds)
     known_tasks, known_methods = sorted({r.task for r in runs}), sorted({r.method for r in runs})
     for t in tasks:
         if not any(k.startswith(t) for k in known_tasks):
@@ -235,7 +291,7 @@ def select_runs(runs: list[RunSpec], tasks: Iterable[str] = (), methods: Iterabl
         if m not in known_methods:
             raise ConfigError(f"--method {m!r} is not one of the protocol's methods: {', '.join(known_methods)}")
     return [r for r in runs if (not tasks or any(r.task.startswith(t) for t in tasks))
-            and (not methods or r.method in methods)]
+            and (not methods or r.method in methods) and (not seeds or r.seed in seeds)]
 
 
 def find_shared_results(out: Path, runs: Iterable[RunSpec], exclude: Path | None = None) -> dict[str, Path]:
@@ -268,23 +324,34 @@ def reuse_result(spec: RunSpec, source: Path) -> RunResult:
     return dataclasses.replace(res, run_id=spec.run_id, spec=spec.to_json(), reused_from=origin)
 
 
-def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | None = None,
+def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | Callable[[], Executor] | None = None,
                  progress: Callable[[Progress], None] | None = None, allow_mixed: bool = False,
-                 tasks: Iterable[str] = (), methods: Iterable[str] = (), reuse: bool = True) -> RunSummary:
-    """Run every unfinished RunSpec of ``proto`` at ``profile`` (or those on ``tasks``/``methods``).
+                 tasks: Iterable[str] = (), methods: Iterable[str] = (), reuse: bool = True, *,
+                 seeds: Iterable[int] = (), rl: bool = True, measure: Iterable[str] = PROTOCOL_MEASURES,
+                 refit_missing: bool = False) -> RunSummary:
+    """Run every unfinished RunSpec of ``proto`` at ``profile`` (or those on ``tasks``/``methods``/``seeds``),
+    then the measurements of kinds ``measure`` their finished runs call for.
 
     With ``reuse``, a run that another protocol under ``out`` has already computed (same work id) is copied
-    from there instead of trained again; its result records ``reused_from``.
+    from there instead of trained again; its result records ``reused_from``. ``rl=False`` trains no policy:
+    the measurements are planned from the selected runs and their reward models are fitted as needed
+    (``irlbench reward-check``). A measurement whose model is not in the cache is skipped (listed in
+    ``RunSummary.missing_models``) unless ``refit_missing``, which fits it again first.
+
+    ``executor``: an Executor, or a function that starts one (called only if there is work; the caller closes
+    what it returns); None starts a local Ray when there is work, and closes it.
     """
     t0 = time.perf_counter()
     out = Path(out)
     cache = out / "cache"
-    runs = select_runs(proto.expand(profile), tasks, methods)
+    grid = proto.expand(profile)
+    runs = select_runs(grid, tasks, methods, seeds)
     folder = results_folder(out, proto.name, profile)
-    _check_folder(folder, proto, profile, allow_mixed)
+    _check_folder(folder, proto, profile, allow_mixed, len(grid))
     run_dir = folder / "runs"
-    todo = [r for r in runs if not (run_dir / f"{r.run_id}.json").exists()]
-    summary = RunSummary(proto.name, profile, folder, total=len(runs), skipped=len(runs) - len(todo), finished=0)
+    todo = [r for r in runs if not (run_dir / f"{r.run_id}.json").exists()] if rl else []
+    summary = RunSummary(proto.name, profile, folder, total=len(runs) if rl else 0,
+                         skipped=len(runs) - len(todo) if rl else 0, finished=0)
     if reuse and todo:
         shared = find_shared_results(out, todo, exclude=folder)
         for r in todo:
@@ -292,48 +359,98 @@ def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | 
                 reuse_result(r, shared[r.work_id]).save(run_dir / f"{r.run_id}.json")
                 summary.reused += 1
         todo = [r for r in todo if r.work_id not in shared]
-    if not todo:
-        return summary
-    own_executor = executor is None
-    executor = executor or RayExecutor()
     report = progress or (lambda p: None)
-    try:
-        # Stage 1: demo sets not yet cached (only for models not yet fitted).
-        unfitted: dict[str, FitSpec] = {r.fit.key: r.fit for r in todo if not is_fitted(r.fit, cache)}
-        reqs = {req.recipe(): req for f in unfitted.values() if f.demos for req in f.demos.requests()}
-        missing = [q for k, q in sorted(reqs.items()) if not (cache / "demos" / k / "manifest.json").exists()]
-        failed_demos = _stage(executor, "demos", missing, cache, report,
-                              lambda q: f"{q.n} {q.demonstrator or 'default'} demos of {q.spec}", summary)
-        failed_recipes = {q.recipe() for q in failed_demos}
-        # Stage 2: reward models, once per fit key (skipping those whose demos failed).
-        fits = [f for f in unfitted.values()
-                if not (f.demos and {q.recipe() for q in f.demos.requests()} & failed_recipes)]
-        failed_fits = {f.key for f in _stage(executor, "fit", fits, cache, report,
-                                             lambda f: f"{f.label()} ({f.key})", summary)}
-        failed_fits |= set(unfitted) - {f.key for f in fits}
-        # Stage 3: RL runs; each result is written as soon as it arrives.
-        def save(r: RunSpec, result: RunResult) -> None:
-            result.save(run_dir / f"{r.run_id}.json")
-            summary.finished += 1
+    held: list[Executor] = []
 
-        for r in todo:
-            if r.fit.key in failed_fits:
-                summary.failures.append((f"run: {r.label()}", "skipped: its reward model could not be made"))
-        _stage(executor, "run", [r for r in todo if r.fit.key not in failed_fits], cache, report,
-               lambda r: r.label(), summary, on_result=save)
+    def get_executor() -> Executor:  # started only when there is work: a resumed protocol starts no Ray
+        if not held:
+            held.append(executor if isinstance(executor, Executor) else executor() if executor else RayExecutor())
+        return held[0]
+
+    try:
+        if todo:
+            failed_fits = _make_models(get_executor, [r.fit for r in todo], cache, report, summary)
+            # RL runs; each result is written as soon as it arrives.
+            def save(r: RunSpec, result: RunResult) -> None:
+                result.save(run_dir / f"{r.run_id}.json")
+                summary.finished += 1
+
+            for r in todo:
+                if r.fit.key in failed_fits:
+                    summary.failures.append((f"run: {r.label()}", "skipped: its reward model could not be made"))
+            _stage(get_executor, "run", [r for r in todo if r.fit.key not in failed_fits], cache, report,
+                   lambda r: r.label(), summary, on_result=save)
+        # Measurements of what the selected runs produced (all selected runs when no RL is trained).
+        finished = [r for r in runs if (run_dir / f"{r.run_id}.json").exists()] if rl else runs
+        summary.measurements = plan_measurements(proto, profile, finished, tuple(measure))
+        missing = [m for m in summary.measurements if not measurement_path(folder, m.kind, m.id).exists()]
+        failed_fits = set()
+        if refit_missing:
+            from irlbench.methods.fitting import FitSpec
+
+            failed_fits = _make_models(get_executor, [FitSpec.from_json(m.fit) for m in missing if m.fit], cache,
+                                       report, summary)
+        measure_stage(get_executor, missing, folder, cache, report, summary, skip_fits=failed_fits)
     finally:
-        if own_executor:
-            executor.close()
+        if held and executor is None:
+            held[0].close()
     summary.seconds = time.perf_counter() - t0
     return summary
 
 
-def _stage(executor: Executor, kind: str, items: list, cache: Path, report: Callable[[Progress], None],
-           label: Callable[[Any], str], summary: RunSummary, on_result: Callable | None = None) -> list:
-    """Runs one stage; returns the items that failed."""
+def _make_models(get_executor: Callable[[], Executor], fits: Iterable[FitSpec], cache: Path,
+                 report: Callable[[Progress], None], summary: RunSummary) -> set[str]:
+    """Demo and fit stages for the fits not yet in the cache; returns the keys of the fits that failed."""
+    unfitted: dict[str, FitSpec] = {f.key: f for f in fits if not is_fitted(f, cache)}
+    if not unfitted:
+        return set()
+    # Demo sets not yet cached (only for models not yet fitted).
+    reqs = {req.recipe(): req for f in unfitted.values() if f.demos for req in f.demos.requests()}
+    missing = [q for k, q in sorted(reqs.items()) if not (cache / "demos" / k / "manifest.json").exists()]
+    failed_demos = _stage(get_executor, "demos", missing, cache, report,
+                          lambda q: f"{q.n} {q.demonstrator or 'default'} demos of {q.spec}", summary)
+    failed_recipes = {q.recipe() for q in failed_demos}
+    # Reward models, once per fit key (skipping those whose demos failed).
+    fits_ok = [f for f in unfitted.values()
+               if not (f.demos and {q.recipe() for q in f.demos.requests()} & failed_recipes)]
+    failed = {f.key for f in _stage(get_executor, "fit", fits_ok, cache, report,
+                                    lambda f: f"{f.label()} ({f.key})", summary)}
+    return failed | (set(unfitted) - {f.key for f in fits_ok})
+
+
+def measure_stage(executor: Executor | Callable[[], Executor], specs: Sequence[MeasureSpec], folder: Path,
+                  cache: Path, report: Callable[[Progress], None], summary: RunSummary,
+                  skip_fits: Iterable[str] = ()) -> None:
+    """Measure ``specs`` (those without a record) into ``folder/measurements``; one whose reward model is not
+    in ``cache`` is not fitted here but listed in ``summary.missing_models``."""
+    from irlbench.methods.fitting import FitSpec
+
+    skip = set(skip_fits)
+    todo = []
+    for m in specs:
+        if measurement_path(folder, m.kind, m.id).exists():
+            continue
+        if m.fit is not None and (m.fit["key"] in skip or not is_fitted(FitSpec.from_json(m.fit), cache)):
+            summary.missing_models.append(m)
+        else:
+            todo.append(m)
+
+    def save(m: MeasureSpec, record: MeasureRecord) -> None:
+        record.save(folder)
+        summary.measured += 1
+
+    _stage(executor, "measure", todo, cache, report, lambda m: m.label(), summary, on_result=save)
+
+
+def _stage(executor: Executor | Callable[[], Executor], kind: str, items: list, cache: Path,
+           report: Callable[[Progress], None], label: Callable[[Any], str], summary: RunSummary,
+           on_result: Callable | None = None) -> list:
+    """Runs one stage; returns the items that failed. ``executor`` may be a function that starts one."""
     failed: list = []
     if not items:
         return failed
+    if not isinstance(executor, Executor):
+        executor = executor()
     t0 = time.perf_counter()
     for done, (item, result, error) in enumerate(executor.map(kind, items, cache), start=1):
         if error is None and on_result:
@@ -345,8 +462,3 @@ def _stage(executor: Executor, kind: str, items: list, cache: Path, report: Call
         eta = elapsed / done * (len(items) - done)
         report(Progress(kind, done, len(items), elapsed, eta, label(item), error))
     return failed
-
-
-def iter_results(out: Path, protocol: str, profile: str) -> Iterable[RunResult]:
-    for path in sorted((results_folder(out, protocol, profile) / "runs").glob("*.json")):
-        yield RunResult.load(path)

@@ -3,7 +3,8 @@
 - :func:`curve_figure`: a metric vs env steps, one panel per task (Figure 15, quickstart);
 - :func:`embodiment_grid_figure`: variants as rows × embodiments as columns (Figure 13);
 - :func:`demo_count_figure`: final metric vs number of demos, one panel per task (Figure 14);
-- :func:`reward_curve_figure`: learned reward along episodes (appendix Figures 7–12).
+- :func:`reward_curve_figure`: learned reward along episodes (appendix Figures 7–12), drawn from the arrays
+  a measurement record keeps (``irlbench.protocols.measure``), so no model is loaded.
 
 Bands and error bars are 95% percentile-bootstrap intervals of the mean over seeds.
 """
@@ -19,7 +20,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from irlbench.reports.reward_curves import example_episodes  # noqa: E402
 from irlbench.reports.stats import bootstrap_ci  # noqa: E402
 
 COLORS = {"env_reward": "black", "graphirl": "tab:red", "xirl": "tab:blue", "tcn": "tab:green", "lifs": "tab:purple"}
@@ -130,19 +130,26 @@ def demo_count_figure(finals: pd.DataFrame, folder: Path, profile: str, metric: 
     return save_figure(fig, folder, stem)
 
 
-def reward_curve_figure(models: Mapping, spec: str, folder: Path, stem: str = "reward_curves",
-                        views: tuple[str, ...] = (), image_size: int = 84) -> list[Path]:
-    """Learned reward of each method along two successful and one failed episode (appendix Fig. 7–12).
+def reward_curve_figure(curves: Mapping[str, Sequence[Mapping]], folder: Path, stem: str = "reward_curves",
+                        title: str = "") -> list[Path]:
+    """Each method's learned reward along the same episodes, one panel per episode (appendix Figures 7–12).
 
-    ``views``/``image_size``: the frames vision methods read (rendered only when given).
+    ``curves``: per method, its episodes in panel order, each ``{"label", "success", "rewards"}`` (an
+    ``episodes`` or ``reward_check`` record's ``values["episodes"]``); the first method's labels title the panels.
     """
-    episodes = example_episodes(spec, views=views, image_size=image_size)
-    fig, axes = plt.subplots(1, len(episodes), figsize=(4.2 * len(episodes), 3.2), squeeze=False)
-    for ax, ep in zip(axes[0], episodes):
-        for method, model in models.items():
-            ax.plot(np.arange(1, len(ep.batch) + 1), model.rewards(ep.batch), label=method, color=COLORS.get(method))
-        ax.set(title=ep.label, xlabel="step", ylabel="learned reward")
+    methods = [m for m in curves if curves[m]]
+    n_panels = max(len(curves[m]) for m in methods)
+    fig, axes = plt.subplots(1, n_panels, figsize=(4.2 * n_panels, 3.2), squeeze=False)
+    for i, ax in enumerate(axes[0]):
+        for method in methods:
+            if i < len(curves[method]):
+                rewards = np.asarray(curves[method][i]["rewards"], dtype=float)
+                ax.plot(np.arange(1, len(rewards) + 1), rewards, label=method, color=COLORS.get(method))
+        ax.set(title=next(curves[m][i]["label"] for m in methods if i < len(curves[m])), xlabel="step",
+               ylabel="learned reward")
+        ax.title.set_fontsize(9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"learned reward along episodes of {spec}", fontsize=10, y=1.03)
+    if title:
+        fig.suptitle(title, fontsize=10, y=1.03)
     return save_figure(fig, folder, stem)

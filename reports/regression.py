@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from irlbench.protocols.protocol import Protocol
+from irlbench.protocols.records import ProtocolRecord
 from irlbench.tasks.errors import ConfigError, CorruptFileError
 from scipy.stats import mannwhitneyu
 
@@ -55,11 +55,12 @@ def cells(finals: pd.DataFrame) -> dict[str, list[float]]:
     return out
 
 
-def write_baseline(proto: Protocol, profile: str, finals: pd.DataFrame, versions: dict,
+def write_baseline(proto: ProtocolRecord, profile: str, finals: pd.DataFrame, versions: dict,
                    path: Path | None = None) -> Path:
+    """Write the baseline of ``proto`` (the protocol record of the gate's run) from its final successes."""
     path = path or baseline_path(proto.name)
     path.parent.mkdir(parents=True, exist_ok=True)
-    doc = {"protocol": proto.name, "version": proto.version, "fingerprint": proto.fingerprint(), "profile": profile,
+    doc = {"protocol": proto.name, "version": proto.version, "fingerprint": proto.fingerprint, "profile": profile,
            "cells": cells(finals), "versions": versions}
     path.write_text(json.dumps(doc, indent=1) + "\n")
     return path

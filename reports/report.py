@@ -1,25 +1,34 @@
 """A protocol's report: results as parquet, figures as PNG and PDF, and a markdown summary.
 
 Every number says which profile and how many seeds produced it; the protocol's deviations from
-the paper are listed in the report.
+the paper are listed in the report. The report reads records only — the protocol record, the run records
+and the measurement records (``irlbench.protocols.records``) that ``irlbench run`` writes — and draws: it
+builds no env and loads no model.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 from collections import Counter
+from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
-from irlbench.methods.registry import get_learner, load_model
-from irlbench.protocols.protocol import Protocol
-from irlbench.protocols.rl import SECONDARY
-from irlbench.protocols.runner import iter_results, results_folder
-from irlbench.protocols.speed import REFERENCE_WORK, read_calibration
-from irlbench.reports import offline
+from irlbench.protocols.records import (
+    MeasureRecord,
+    ProtocolRecord,
+    iter_measurements,
+    iter_results,
+    protocol_name,
+    read_protocol_record,
+    results_folder,
+)
+from irlbench.protocols.speed import CALIBRATION_NAME, REFERENCE_WORK, read_calibration
 from irlbench.reports.figures import (
     COLORS,
     curve_figure,
@@ -30,10 +39,13 @@ from irlbench.reports.figures import (
 )
 from irlbench.reports.ordering import AT_FLOOR, FLOOR, check_ordering, ordering_markdown
 from irlbench.reports.published import CLAIMS, ORDERINGS, PUBLISHED
-from irlbench.reports.results import curves_frame, finals_frame
 from irlbench.reports.stats import summarize
+from irlbench.reports.tables import curves_frame, finals_frame
 
 __all__ = ["COLORS", "make_report"]
+
+CALIBRATION = Path(__file__).resolve().parent / "baselines" / CALIBRATION_NAME
+"""The committed speed calibration (``irlbench speed --write``): reports scale their hours by it."""
 
 
 def _fmt(s: dict, key: str) -> str:
@@ -49,7 +61,7 @@ def _reused_note(results: list) -> str:
                            for p, n in sorted(sources.items())) + "."
 
 
-SECONDARY_MEANING = {
+SECONDARY_MEANING = {  # the secondary measures evaluation records (irlbench.protocols.rl.SECONDARY), in order
     "final_distance": "the task's distance to the goal at the episode's last step (m, lower is better; L1 for the "
                       "state Pusher, as its success indicator)",
     "success_05": "that distance below 5 cm at the last step (not latched)",
@@ -62,7 +74,7 @@ def secondary_markdown(finals: pd.DataFrame, cells: list, profile: str, ordering
 
     Runs made before evaluation kept these measures (records without the columns) are left out of a cell's n.
     """
-    names = [n for n in SECONDARY.values() if n in finals and finals[n].notna().any()]
+    names = [n for n in SECONDARY_MEANING if n in finals and finals[n].notna().any()]
     if not names:
         return []
     lines = ["", "## Secondary measures (not the paper's metric)", "",
@@ -89,24 +101,28 @@ def secondary_markdown(finals: pd.DataFrame, cells: list, profile: str, ordering
     return lines
 
 
-def zero_action_markdown(results: list, order, metric: str, profile: str) -> list[str]:
-    """What a policy that never acts scores on each task, on the same evaluation episodes as the runs' seeds."""
-    from irlbench.protocols.rl import zero_action_evaluation
-    from irlbench.protocols.spec import RunSpec
-    from irlbench.tasks import get_task
+def _fit_keys(results: list) -> set[str]:
+    return {(r.reward_model or {}).get("fit_key") for r in results} - {None}
 
-    rl_of: dict[tuple[str, int], object] = {}
-    for res in results:
-        spec = RunSpec.from_json(res.spec)
-        rl_of.setdefault((spec.task, spec.seed), spec.rl)
+
+def zero_action_rows(folder: Path, results: list) -> list[dict[str, Any]]:
+    """The zero-action records of the results' tasks and seeds, at the evaluation settings they ran with."""
+    wanted = {(r.spec["task"], r.spec["seed"], r.spec["rl"]["eval_episodes"], r.spec["rl"]["eval_seed_offset"])
+              for r in results}
     rows = []
-    for (name, seed), rl in sorted(rl_of.items()):
-        task = get_task(name)
-        tspec = task.resolve(name)
-        rows.append({"task": name, "seed": seed,
-                     **zero_action_evaluation(lambda task=task, tspec=tspec: task.make_env(tspec), rl, seed)})
+    for rec in iter_measurements(folder, "zero_action"):
+        p = rec.spec["params"]
+        if (p["task"], p["seed"], p["eval_episodes"], p["eval_seed_offset"]) in wanted:
+            rows.append({"task": p["task"], "seed": p["seed"], **rec.values})
+    return sorted(rows, key=lambda r: (r["task"], r["seed"]))  # by seed: the bootstrap interval depends on order
+
+
+def zero_action_markdown(rows: list[dict[str, Any]], order, metric: str, profile: str) -> list[str]:
+    """What a policy that never acts scores on each task, on the same evaluation episodes as the runs' seeds."""
+    if not rows:
+        return []
     frame = pd.DataFrame(rows)
-    extra = [n for n in SECONDARY.values() if n in frame]
+    extra = [n for n in SECONDARY_MEANING if n in frame]
     lines = ["", "## Zero-action reference", "",
              f"A policy whose action is always zero, evaluated on the episodes each seed's runs are evaluated on "
              f"(profile `{profile}`, n = seeds): the chance level of the numbers above. A method at or near it has "
@@ -120,6 +136,70 @@ def zero_action_markdown(results: list, order, metric: str, profile: str) -> lis
         lines.append("| " + " | ".join([task, str(s["n"]), _fmt(s, "mean"), f"{g.env_return.mean():.1f}", *means])
                      + " |")
     return lines
+
+
+def _first_per_cell(records: list[MeasureRecord], cell) -> dict[tuple, MeasureRecord]:
+    """Per ``cell(record)``, the record of the lowest fit seed (the first fit seed, as the runner plans)."""
+    best: dict[tuple, MeasureRecord] = {}
+    for rec in records:
+        key = cell(rec)
+        if key not in best or rec.spec["labels"].get("fit_seed", 0) < best[key].spec["labels"].get("fit_seed", 0):
+            best[key] = rec
+    return best
+
+
+def offline_rows(folder: Path, results: list, heldout_demos: int | None = None) -> list[dict[str, Any]]:
+    """One row per fitted reward of the results (task, method, demo count) that has an ``offline`` record.
+
+    Records of fits no run of the folder uses any more are left out; where the profile's held-out budget
+    is given, so are records measured with another.
+    """
+    keys = _fit_keys(results)
+    recs = [r for r in iter_measurements(folder, "offline") if r.spec["params"]["fit_key"] in keys
+            and (heldout_demos is None or r.spec["params"]["heldout_demos"] == heldout_demos)]
+    rows = []
+    for rec in _first_per_cell(recs, lambda r: (r.spec["labels"]["task"], r.spec["labels"]["method"],
+                                                r.spec["labels"]["demos"])).values():
+        lab, v = rec.spec["labels"], rec.values
+        rows.append({"task": lab["task"], "method": lab["method"], "demos": lab["demos"],
+                     "demonstrator": lab["demonstrator"], "fit_key": rec.spec["params"]["fit_key"],
+                     "tau_mean": v["tau_mean"], "tau_min": v["tau_min"], "spread": v.get("spread"), "n": v["n"],
+                     "measured": rec.measured})
+    return rows
+
+
+def episode_curves(folder: Path, results: list, task: str, method_order: Sequence[str]) -> dict[str, list]:
+    """Per method, the ``episodes`` record's reward curves on ``task`` (the reward fitted on the most demos)."""
+    keys = _fit_keys(results)
+    recs = [r for r in iter_measurements(folder, "episodes")
+            if r.spec["params"]["fit_key"] in keys and r.spec["labels"]["task"] == task]
+    most: dict[str, MeasureRecord] = {}
+    for rec in _first_per_cell(recs, lambda r: (r.spec["labels"]["method"], r.spec["labels"]["demos"])).values():
+        m = rec.spec["labels"]["method"]
+        if m not in most or rec.spec["labels"]["demos"] > most[m].spec["labels"]["demos"]:
+            most[m] = rec
+    rank = {m: i for i, m in enumerate(method_order)}
+    return {m: most[m].values["episodes"] for m in sorted(most, key=lambda m: (rank.get(m, len(rank)), m))}
+
+
+def offline_markdown(rows: Sequence[dict[str, Any]], task_order: Sequence[str], method_order: Sequence[str]
+                     ) -> list[str]:
+    """The offline check's table, in the protocol's order of tasks and methods, then by demo count."""
+    task_rank = {t: i for i, t in enumerate(in_order([r["task"] for r in rows], task_order))}
+    method_rank = {m: i for i, m in enumerate(method_order)}
+    lines = ["| task | method | demos | demonstrator | τ mean | τ min | spread | measured |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in sorted(rows, key=lambda r: (task_rank[r["task"]], method_rank.get(r["method"], len(method_rank)),
+                                         r["method"], r["demos"])):
+        lines.append(f"| {r['task']} | {r['method']} | {r['demos']} | {r['demonstrator']} | {_f(r['tau_mean'])} "
+                     f"| {_f(r['tau_min'])} | {_f(r.get('spread'))} | {r['measured']} |")
+    return lines
+
+
+def _f(x: float | None) -> str:
+    if x is None:
+        return "-"
+    return "nan" if isinstance(x, float) and math.isnan(x) else f"{x:.3f}"
 
 
 def compute_hours(results: list) -> tuple[float, float, int, int]:
@@ -194,31 +274,59 @@ def _notes_line(results: list, calibration: dict) -> str:
             + (f" ({missing} runs or fits without a recorded speed left out)" if missing else "") + ".")
 
 
-def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = True) -> Path:
+def budgets_line(rec: ProtocolRecord) -> str:
+    """The deviation line of a scaled-down profile: its seeds, steps, demos, fit and measurement budgets."""
+    b = rec.budgets
+    m = b.get("measure", {})
+    return (f"Profile `{rec.profile}` scales budgets down: {b['seeds']} seeds, {b['total_steps']} env steps, "
+            f"{b['eval_episodes']} evaluation episodes, demos = {b['demos']}, fit budgets "
+            f"{json.dumps(b['fit']) if b['fit'] else 'none'}; measurements: {m.get('heldout_demos', 16)} held-out "
+            f"demos, {m.get('rollouts', 8)} rollouts.")
+
+
+def presets_markdown(rec: ProtocolRecord) -> list[str]:
+    """What each method is at this profile: its preset's name and why it is what it is."""
+    lines = ["", "## Methods' presets", "",
+             f"Profile `{rec.profile}`: each method runs one preset (its settings; the profile scales only budgets).",
+             ""]
+    groups: dict[tuple[str, str], list[str]] = {}  # methods sharing a preset share one line
+    for m in rec.methods:
+        if m in rec.presets:
+            groups.setdefault((rec.presets[m]["name"], rec.presets[m]["about"]), []).append(m)
+    lines += [f"- {', '.join(f'`{m}`' for m in ms)}: `{name}` — {about}" for (name, about), ms in groups.items()]
+    return lines
+
+
+def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration: Path | None = CALIBRATION) -> Path:
     """Write ``report.md``, ``results.parquet`` and the figures into the protocol's results folder.
 
-    ``offline_check``: measure the offline reward check's missing rows from the cached models and redraw the
-    reward curves; False shows the stored rows (and earlier drawings) only.
+    ``protocol``: a protocol name, a ``.toml`` path (only its ``name`` is read) or anything with a ``name``.
+    Everything else comes from the folder's records: ``irlbench run`` writes them. ``calibration``: the
+    speed calibration the hours are scaled by (None: not scaled).
+
+    Raises:
+        ConfigError: no finished runs, or no (or an old) protocol record; the message names the command.
     """
-    folder = results_folder(out, proto.name, profile)
-    curves = curves_frame(out, proto.name, profile)
+    name = protocol.name if hasattr(protocol, "name") else protocol_name(protocol)
+    folder = results_folder(out, name, profile)
+    curves = curves_frame(out, name, profile)
+    rec = read_protocol_record(folder, out)
     curves.to_parquet(folder / "results.parquet", index=False)
     finals = finals_frame(curves)
-    metric = proto.metric
-    published = PUBLISHED.get(proto.published, {})
-    if proto.figure == "embodiment_grid":
-        figures = embodiment_grid_figure(curves, folder, profile, metric, order=proto.tasks)
-    elif proto.figure == "demo_count":
-        figures = demo_count_figure(finals, folder, profile, metric, order=proto.tasks)
+    metric = rec.metric
+    published = PUBLISHED.get(rec.published, {})
+    if rec.figure == "embodiment_grid":
+        figures = embodiment_grid_figure(curves, folder, profile, metric, order=rec.tasks)
+    elif rec.figure == "demo_count":
+        figures = demo_count_figure(finals, folder, profile, metric, order=rec.tasks)
     else:
-        figures = curve_figure(curves, folder, profile, metric, reference=published, order=proto.tasks)
-    results = list(iter_results(out, proto.name, profile))
-    expected = len(proto.expand(profile))
+        figures = curve_figure(curves, folder, profile, metric, reference=published, order=rec.tasks)
+    results = list(iter_results(out, name, profile))
 
-    lines = [f"# {proto.name} — profile `{profile}`", "",
-             proto.description, "",
-             f"Protocol file `{Path(proto.path).name}` version {proto.version} (fingerprint `{proto.fingerprint()}`); "
-             f"{len(results)} of {expected} runs finished; generated {datetime.now(UTC):%Y-%m-%d %H:%M} UTC."
+    lines = [f"# {rec.name} — profile `{profile}`", "",
+             rec.description, "",
+             f"Protocol file `{rec.file}` version {rec.version} (fingerprint `{rec.fingerprint}`); "
+             f"{len(results)} of {rec.expected_runs} runs finished; generated {datetime.now(UTC):%Y-%m-%d %H:%M} UTC."
              + _reused_note(results), "",
              f"## Final {metric} (last evaluation)", "",
              f"Profile `{profile}`; n = seeds per cell. Mean and interquartile mean (IQM) over seeds, each with a "
@@ -227,8 +335,8 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
              f"| task | method | demos | n | env steps | {metric} mean [95% CI] | {metric} IQM [95% CI] | env return |"
              + (" paper |" if published else ""),
              "|---|---|---|---|---|---|---|---|" + ("---|" if published else "")]
-    task_rank = {t: i for i, t in enumerate(in_order(finals.task, proto.tasks))}
-    method_rank = {m: i for i, m in enumerate(proto.methods)}
+    task_rank = {t: i for i, t in enumerate(in_order(finals.task, rec.tasks))}
+    method_rank = {m: i for i, m in enumerate(rec.methods)}
     cells = sorted(finals.groupby(["task", "method", "n_demos"]), key=lambda kv: (
         task_rank[kv[0][0]], method_rank.get(kv[0][1], len(method_rank)), kv[0][1], kv[0][2]))
     for (task, method, n_demos), g in cells:
@@ -236,9 +344,9 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
         paper = f" {published[method]:.3f} |" if method in published else (" - |" if published else "")
         lines.append(f"| {task} | {method} | {n_demos or '-'} | {s['n']} | {int(g.step.max())} | {_fmt(s, 'mean')} "
                      f"| {_fmt(s, 'iqm')} | {g.env_return.mean():.1f} |{paper}")
-    if proto.published in CLAIMS or proto.name in CLAIMS:
-        lines += ["", f"The paper's claim: {CLAIMS.get(proto.published) or CLAIMS[proto.name]}"]
-    ordering = ORDERINGS.get(proto.published) or ORDERINGS.get(proto.name)
+    if rec.published in CLAIMS or rec.name in CLAIMS:
+        lines += ["", f"The paper's claim: {CLAIMS.get(rec.published) or CLAIMS[rec.name]}"]
+    ordering = ORDERINGS.get(rec.published) or ORDERINGS.get(rec.name)
     if ordering:
         table = check_ordering(finals, metric, ordering)
         lines += ["", "## The paper's ordering of methods", "",
@@ -255,39 +363,33 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
                       "the row neither supports nor contradicts the paper; the budgets are in the deviations "
                       "below, and the offline reward check is this profile's evidence on the rewards themselves."]
     lines += secondary_markdown(finals, cells, profile, ordering)
-    lines += zero_action_markdown(results, proto.tasks, metric, profile)
+    lines += zero_action_markdown(zero_action_rows(folder, results), rec.tasks, metric, profile)
     lines += ["", f"![{metric}]({figures[0].name})", ""]
 
-    # The offline reward check: one row per fitted reward (task, method, demo count), kept in offline_check.json so
-    # that clearing the model cache loses no measured row; a model scores only observations of its own task.
-    rows, cached = offline.offline_check(results, out, folder, measure=offline_check)
+    # The offline reward check: one measurement record per fitted reward (task, method, demo count), made by
+    # `irlbench run` from the model in the cache; a record outlives the cache, so clearing it loses no row.
+    heldout = rec.budgets.get("measure", {}).get("heldout_demos", 16)
+    rows = offline_rows(folder, results, heldout)
     if rows:
         lines += ["## Offline reward check", "",
-                  "Kendall's τ between the learned reward and time on 16 fresh successful demos (seeds disjoint "
-                  "from training), one row per fitted reward (the first fit seed of each task, method and demo "
-                  f"count), kept in `{offline.OFFLINE_FILE}`: a row is measured once, from the model in the results' "
-                  "cache, and kept while its fit is in the results (the `measured` column says when). `spread`: the "
-                  "embedding's mean per-dimension standard deviation over those demos' frames ÷ its mean norm; near "
-                  "0 the embedding has collapsed and its reward is noise times the scale (- where not measured). "
-                  "Below it, reward "
-                  "along two successful and one failed episode (per method, the reward fitted on the most demos).",
-                  "", *offline.rows_markdown(rows, proto.tasks, proto.methods), ""]
-        tasks = in_order({r["task"] for r in rows}, proto.tasks)
+                  f"Kendall's τ between the learned reward and time on {heldout} fresh successful demos (seeds "
+                  "disjoint from training), one row per fitted reward (the first fit seed of each task, method and "
+                  "demo count), kept as records in `measurements/offline/`: `irlbench run` measures a row once, "
+                  "from the model in the results' cache, and the row is shown while its fit is in the results (the "
+                  "`measured` column says when). `spread`: the embedding's mean per-dimension standard deviation "
+                  "over those demos' frames ÷ its mean norm; near 0 the embedding has collapsed and its reward is "
+                  "noise times the scale (- where not measured). Below it, reward along two successful and one "
+                  "failed episode (per method, the reward fitted on the most demos; records in "
+                  "`measurements/episodes/`).", "", *offline_markdown(rows, rec.tasks, rec.methods), ""]
+        tasks = in_order({r["task"] for r in rows}, rec.tasks)
         for task in tasks:
             slug = re.sub(r"[^a-z0-9]+", "-", task).strip("-")
             stem = "reward_curves" if len(tasks) == 1 else f"reward_curves_{slug}"
-            of_task: dict[str, tuple] = {}
-            for (t, m, _n), mv in sorted(cached.items()):  # ascending demo count: the last one kept is the largest
-                if t == task:
-                    of_task[m] = mv
-            if of_task and offline_check:
-                first = next(iter(of_task.values()))[1]
-                vision = any("frames" in get_learner(m).consumes for m in of_task)
-                reward_curve_figure({m: load_model(mv[0]) for m, mv in of_task.items()}, task, folder, stem=stem,
-                                    views=tuple(first["demos"]["views"]) if vision else (),
-                                    image_size=first["demos"]["image_size"])
+            episodes = episode_curves(folder, results, task, rec.methods)
+            if episodes:
+                reward_curve_figure(episodes, folder, stem=stem, title=f"learned reward along episodes of {task}")
             elif not (folder / f"{stem}.png").exists():
-                continue  # no model to draw from and no earlier drawing
+                continue  # no episodes record and no earlier drawing
             lines += [f"![reward curves, {task}]({stem}.png)", ""]
 
     timings = pd.DataFrame([{"method": r.spec["method"], **r.timings} for r in results])
@@ -304,16 +406,14 @@ def make_report(proto: Protocol, profile: str, out: Path, offline_check: bool = 
               "recorded" + (f"; {untimed} fits recorded no time" if untimed else "") + "; rendering the demos is not "
               f"counted), so about {core_h / 2:.1f} h on 2 cores at one job per core, or {core_h / 16:.2f} h on 16; "
               "runs reused from another protocol count the time they took there.", "",
-              speed_summary(results, read_calibration())]
+              speed_summary(results, read_calibration(calibration))]
+    lines += presets_markdown(rec)
     lines += ["", "## Deviations from the paper's protocol", ""]
-    lines += [f"- {d}" for d in proto.deviations]
-    prof = proto.profile(profile)
-    if profile == "paper" and not proto.deviations:
+    lines += [f"- {d}" for d in rec.deviations]
+    if profile == "paper" and not rec.deviations:
         lines.append("- none")
     if profile != "paper":
-        lines.append(f"- Profile `{profile}` scales budgets down: {prof.seeds} seeds, {prof.rl.total_steps} env steps, "
-                     f"{prof.rl.eval_episodes} evaluation episodes, demos = {prof.demos}, fit overrides "
-                     f"{json.dumps(prof.fit) if prof.fit else 'none'}.")
+        lines.append(f"- {budgets_line(rec)}")
     lines += ["", f"Versions: `{json.dumps(results[0].versions)}`", ""]
     path = folder / "report.md"
     path.write_text("\n".join(lines))

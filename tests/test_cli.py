@@ -147,8 +147,9 @@ def test_run_then_report(tmp_path, capsys):
     proto = write(tmp_path, TOY)
     out = tmp_path / "results"
     assert main(["run", str(proto), "--profile", "smoke", "--serial", "--out", str(out)]) == 0
-    err = capsys.readouterr().err
-    assert "[run 4/4]" in err and "ETA" in err
+    captured = capsys.readouterr()
+    assert "[run 4/4]" in captured.err and "ETA" in captured.err
+    assert "4 measurements made" in captured.out  # zero action per seed, the offline check, the reward curves
     assert main(["report", str(proto), "--profile", "smoke", "--out", str(out)]) == 0
     folder = out / "toy" / "smoke"
     for name in ("report.md", "success_vs_steps.png", "success_vs_steps.pdf", "reward_curves.png",
@@ -159,3 +160,24 @@ def test_run_then_report(tmp_path, capsys):
     report = (folder / "report.md").read_text()
     assert "profile `smoke`" in report and "| graphirl | 6 | 2 | 300 |" in report
     assert "Kendall" in report and "Deviations" in report
+
+
+def test_a_run_skips_measurements_whose_model_is_gone_and_says_how_to_get_them(tmp_path, capsys):
+    import shutil
+
+    proto = write(tmp_path, TOY.replace("seeds = 2", "seeds = 1"))
+    out = tmp_path / "results"
+    assert main(["run", str(proto), "--serial", "--out", str(out)]) == 0
+    shutil.rmtree(out / "cache" / "models")
+    for path in (out / "toy" / "smoke" / "measurements" / "offline").glob("*.json"):
+        path.unlink()
+    capsys.readouterr()
+    assert main(["run", str(proto), "--serial", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "0 measurements made" in captured.out and "worker(s)" not in captured.err  # nothing started
+    assert "1 measurement skipped: 1 reward model is not in the cache" in captured.err
+    assert f"irlbench run {proto} --profile smoke --out {out} --refit-missing" in captured.err
+    assert main(["run", str(proto), "--serial", "--out", str(out), "--refit-missing"]) == 0
+    captured = capsys.readouterr()
+    assert "[fit 1/1]" in captured.err and "1 measurements made" in captured.out
+    assert main(["report", str(proto), "--out", str(out)]) == 0

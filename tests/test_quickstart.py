@@ -10,7 +10,7 @@ import pytest
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import RayExecutor, run_protocol
 from irlbench.reports.report import make_report
-from irlbench.reports.results import curves_frame, finals_frame
+from irlbench.reports.tables import curves_frame, finals_frame
 
 pytestmark = pytest.mark.slow
 

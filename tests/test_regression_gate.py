@@ -12,7 +12,7 @@ import pytest
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import RayExecutor, run_protocol
 from irlbench.reports.regression import baseline_path, compare, read_baseline
-from irlbench.reports.results import curves_frame, finals_frame
+from irlbench.reports.tables import curves_frame, finals_frame
 
 pytestmark = pytest.mark.slow
 
@@ -26,7 +26,7 @@ def test_constant_reward_fails_the_gate(tmp_path, monkeypatch):
     monkeypatch.setenv("PYTHONPATH", str(Path(__file__).resolve().parents[1]))
     ex = RayExecutor(num_cpus=2, setup_hook="tests.broken_reward.install")
     try:
-        summary = run_protocol(proto, "smoke", tmp_path / "out", ex)
+        summary = run_protocol(proto, "smoke", tmp_path / "out", ex, measure=())  # the gate reads success only
     finally:
         ex.close()
     assert not summary.failures, summary.failures

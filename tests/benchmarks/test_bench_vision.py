@@ -36,7 +36,7 @@ from irlbench.tasks.demos import DemoRequest, collect_demos
 pytestmark = pytest.mark.benchmark
 
 CPU_SIZE = 64
-"""The CPU profile's resolution (``irlbench.reports.reward_check.PROFILES['small']``)."""
+"""The CPU profile's resolution (``irlbench.reports.reward_check.PROFILES['small'].image_size``)."""
 
 
 def _best_rate(fn, n_items: int, repeats: int = 3) -> float:

@@ -9,7 +9,9 @@ import pytest
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import RayExecutor, SerialExecutor, run_protocol
 
-from .test_protocol import TOY, write
+from tests.toy_task import toy_protocol
+
+from .test_protocol import write
 
 pytest.importorskip("ray")
 
@@ -17,7 +19,8 @@ pytest.importorskip("ray")
 def test_ray_matches_serial(tmp_path, monkeypatch):
     # Ray's workers are new processes: they find tests.toy_task through PYTHONPATH, inherited from here.
     monkeypatch.setenv("PYTHONPATH", str(Path(__file__).resolve().parents[2]))
-    proto = load_protocol(write(tmp_path, TOY.replace('"env_reward", "graphirl"', '"env_reward"')))
+    proto = load_protocol(write(tmp_path, toy_protocol("toy", ["env_reward"], seeds=2, total_steps=300,
+                                                       eval_every=150)))
     serial = run_protocol(proto, "smoke", tmp_path / "serial", SerialExecutor())
     ex = RayExecutor(num_cpus=2, setup_hook="tests.toy_task.register")
     try:
@@ -27,7 +30,12 @@ def test_ray_matches_serial(tmp_path, monkeypatch):
     finally:
         ex.close()
     assert par.finished == 2 and not par.failures, par.failures
-    assert "[run 2/2]" in lines[-1] and "ETA" in lines[-1]
+    runs_done = [line for line in lines if line.startswith("[run ")]
+    assert "[run 2/2]" in runs_done[-1] and "ETA" in runs_done[-1]
+    assert lines[-1].startswith("[measure 2/2] zero_action")  # measurements run on Ray too, after the runs
+    for path in sorted((serial.folder / "measurements").rglob("*.json")):
+        a = json.loads(path.read_text())["values"]
+        assert a == json.loads((par.folder / path.relative_to(serial.folder)).read_text())["values"]
     for path in sorted((serial.folder / "runs").glob("*.json")):
         a = json.loads(path.read_text())["curve"]
         b = json.loads((par.folder / "runs" / path.name).read_text())["curve"]

@@ -38,7 +38,10 @@ def test_interrupted_protocol_resumes_without_loss_or_duplicates(tmp_path):
     resumed: list[str] = []
     summary = run_protocol(proto, "smoke", out, SerialExecutor(), progress=lambda p: resumed.append(p.stage))
     assert summary.skipped == 1 and summary.finished == 3 and not summary.failures
-    assert resumed == ["run", "run", "run"]  # demos and models came from the cache
+    # Demos and models came from the cache; then the measurements: zero action per seed, the offline check and
+    # the reward curves of graphirl's fit.
+    assert resumed == ["run", "run", "run", "measure", "measure", "measure", "measure"]
+    assert summary.measured == 4
     files = sorted(runs_dir.glob("*.json"))
     assert len(files) == 4 and first[0].read_bytes() == kept
     assert {f.stem for f in files} == {r.run_id for r in proto.expand("smoke")}
@@ -48,7 +51,39 @@ def test_interrupted_protocol_resumes_without_loss_or_duplicates(tmp_path):
     assert {"success", "score", "env_return", "learned_return"} <= set(res.final)
 
     again = run_protocol(proto, "smoke", out, SerialExecutor())
-    assert again.skipped == 4 and again.finished == 0
+    assert again.skipped == 4 and again.finished == 0 and again.measured == 0
+
+
+def test_measurements_resume_and_a_deleted_record_is_measured_again_with_identical_values(tmp_path):
+    from irlbench.protocols.records import MeasureRecord
+
+    proto = load_protocol(write(tmp_path, TOY))
+    out = tmp_path / "out"
+    first = run_protocol(proto, "smoke", out, SerialExecutor())
+    folder = out / "toy" / "smoke" / "measurements"
+    kinds = sorted(p.parent.name for p in folder.glob("*/*.json"))
+    assert kinds == ["episodes", "offline", "zero_action", "zero_action"] and first.measured == 4
+    assert {m.id for m in first.measurements} == {p.stem for p in folder.glob("*/*.json")}
+    before = {p.name: MeasureRecord.load(p) for p in folder.glob("*/*.json")}
+    stages: list[str] = []
+    assert run_protocol(proto, "smoke", out, SerialExecutor(), progress=lambda p: stages.append(p.stage)).measured == 0
+    assert stages == []  # nothing to do: no stage, no executor work
+    for kind in ("offline", "zero_action", "episodes"):
+        path = next((folder / kind).glob("*.json"))
+        path.unlink()
+        again = run_protocol(proto, "smoke", out, SerialExecutor())
+        assert again.measured == 1 and not again.failures
+        rec = MeasureRecord.load(path)
+        assert rec.values == before[path.name].values and rec.spec == before[path.name].spec, kind
+
+
+def test_a_finished_protocol_starts_no_executor(tmp_path):
+    proto = load_protocol(write(tmp_path, TOY.replace("seeds = 2", "seeds = 1")))
+    out = tmp_path / "out"
+    run_protocol(proto, "smoke", out, SerialExecutor())
+    started: list[int] = []
+    summary = run_protocol(proto, "smoke", out, lambda: started.append(1) or SerialExecutor())
+    assert started == [] and summary.skipped == 2
 
 
 def test_same_run_spec_gives_same_numbers(tmp_path):
@@ -112,11 +147,13 @@ def test_a_run_another_protocol_computed_is_reused_not_retrained(tmp_path):
     # Another protocol whose env_reward runs are the same computation (another name; per-seed fit seeds, which
     # env_reward, fitting nothing, does not depend on), plus a third seed nobody has computed yet.
     other = (TOY.replace('name = "toy"', 'name = "toy-env"\nreward_seeds = "per_seed"')
-             .replace('["env_reward", "graphirl"]', '["env_reward"]').replace("seeds = 2", "seeds = 3"))
+             .replace('["env_reward", "graphirl"]', '["env_reward"]').replace("seeds = 2", "seeds = 3")
+             .split("[method_config.graphirl]")[0])  # graphirl's tables go with graphirl
     proto = load_protocol(write(tmp_path, other))
     stages: list[str] = []
     summary = run_protocol(proto, "smoke", out, SerialExecutor(), progress=lambda p: stages.append(p.stage))
-    assert summary.reused == 2 and summary.finished == 1 and stages == ["fit", "run"]  # seed 2 only
+    assert summary.reused == 2 and summary.finished == 1  # seed 2 only; then each seed's zero-action reference
+    assert stages == ["fit", "run", "measure", "measure", "measure"]
     copies = {r.spec["seed"]: r for r in map(RunResult.load, (out / "toy-env" / "smoke" / "runs").glob("*.json"))}
     assert {r.run_id for r in copies.values()} == {r.run_id for r in proto.expand("smoke")}
     for seed in (0, 1):

@@ -1,10 +1,11 @@
-"""Figure layouts on constructed results: files written, panels laid out as the paper's figures."""
+"""Figure layouts on constructed results: what is drawn (lines, labels, panels) as the paper's figures, and the
+files written."""
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from irlbench.reports.figures import curve_figure, demo_count_figure, embodiment_grid_figure
+from irlbench.reports.figures import curve_figure, demo_count_figure, embodiment_grid_figure, reward_curve_figure
 
 
 def curves(tasks, methods=("graphirl", "xirl"), seeds=3, n_demos=(10,)) -> pd.DataFrame:
@@ -15,9 +16,49 @@ def curves(tasks, methods=("graphirl", "xirl"), seeds=3, n_demos=(10,)) -> pd.Da
     return pd.DataFrame(rows)
 
 
-def test_curve_figure_with_reference_lines(tmp_path):
-    paths = curve_figure(curves(["mujoco/state-pusher"]), tmp_path, "small", reference={"graphirl": 0.455})
+def _drawn(monkeypatch) -> list:
+    """The figures saved next (``matplotlib`` Figure objects, kept open for inspection)."""
+    import irlbench.reports.figures as figures
+
+    seen: list = []
+    real = figures.save_figure
+    monkeypatch.setattr(figures, "save_figure",
+                        lambda fig, folder, stem: (seen.append(fig), real(fig, folder, stem))[1])
+    return seen
+
+
+def test_curve_figure_draws_each_methods_mean_and_the_papers_number(tmp_path, monkeypatch):
+    seen = _drawn(monkeypatch)
+    c = curves(["mujoco/state-pusher"])
+    paths = curve_figure(c, tmp_path, "small", reference={"graphirl": 0.455})
     assert [p.suffix for p in paths] == [".png", ".pdf"] and all(p.stat().st_size > 1000 for p in paths)
+    ax = seen[-1].axes[0]
+    means = {line.get_label(): line for line in ax.get_lines() if not line.get_label().startswith("_")}
+    assert set(means) == {"graphirl (n=3)", "xirl (n=3)"}
+    g = c[c.method == "graphirl"].groupby("step").success.mean()
+    assert list(means["graphirl (n=3)"].get_xdata()) == [0, 100, 200]
+    assert np.allclose(means["graphirl (n=3)"].get_ydata(), g.to_numpy())
+    dashed = [line for line in ax.get_lines() if line.get_linestyle() == "--"]
+    assert len(dashed) == 1 and np.allclose(dashed[0].get_ydata(), 0.455)  # the paper's final number
+    assert ax.get_xlabel() == "env steps" and ax.get_ylabel() == "success" and ax.get_title() == "mujoco/state-pusher"
+
+
+def test_reward_curve_figure_draws_the_records_arrays_one_panel_per_episode(tmp_path, monkeypatch):
+    seen = _drawn(monkeypatch)
+    eps = [{"label": "success 1 (expert, seed 1000)", "success": True, "rewards": [0.0, 0.5, 1.0]},
+           {"label": "success 2 (expert, seed 1001)", "success": True, "rewards": [0.1, 0.2]},
+           {"label": "failure (expert slowed ×0.2, seed 1000)", "success": False, "rewards": [0.0, -0.1, -0.2, -0.3]}]
+    other = [{**e, "rewards": [2 * r for r in e["rewards"]]} for e in eps]
+    paths = reward_curve_figure({"graphirl": eps, "xirl": other}, tmp_path, stem="reward_curves_t", title="t")
+    assert [p.name for p in paths] == ["reward_curves_t.png", "reward_curves_t.pdf"]
+    axes = seen[-1].axes
+    assert [ax.get_title() for ax in axes] == [e["label"] for e in eps]
+    for ax, e in zip(axes, eps):
+        lines = {line.get_label(): line for line in ax.get_lines()}
+        assert set(lines) == {"graphirl", "xirl"} and ax.get_ylabel() == "learned reward"
+        assert list(lines["graphirl"].get_xdata()) == list(range(1, len(e["rewards"]) + 1))
+        assert np.allclose(lines["xirl"].get_ydata(), 2 * np.asarray(e["rewards"]))
+        assert lines["graphirl"].get_color() == "tab:red"  # the methods' fixed colours
 
 
 def test_the_same_figure_drawn_again_is_the_same_file(tmp_path):
@@ -40,11 +81,19 @@ def test_embodiment_grid_rows_are_variants_columns_embodiments(tmp_path, monkeyp
     assert (tmp_path / "embodiment_grid.png").exists()
 
 
-def test_demo_count_figure(tmp_path):
+def test_demo_count_figure_puts_each_demo_count_on_the_x_axis(tmp_path, monkeypatch):
+    seen = _drawn(monkeypatch)
     c = curves(["xarm/reach", "xarm/push"], n_demos=(16, 32, 64, 128))
     finals = c[c.step == 200]
     paths = demo_count_figure(finals, tmp_path, "small")
     assert paths[0].name == "demo_count.png" and paths[0].stat().st_size > 1000
+    ax = seen[-1].axes[0]
+    lines = {bars.get_label(): bars.lines[0] for bars in ax.containers}  # errorbar: mean line and CI bars
+    assert set(lines) == {"graphirl (n=3)", "xirl (n=3)"}
+    assert list(lines["xirl (n=3)"].get_xdata()) == [16, 32, 64, 128]
+    g = finals[(finals.task == ax.get_title()) & (finals.method == "xirl")].groupby("n_demos").success.mean()
+    assert np.allclose(lines["xirl (n=3)"].get_ydata(), g.to_numpy())
+    assert ax.get_xlabel() == "number of demonstrations" and ax.get_ylabel() == "final success"
 
 
 def _titles(monkeypatch):

@@ -12,6 +12,36 @@ from irlbench.reports.report import make_report
 
 from tests.protocols.test_protocol import TOY, write
 
+BLOCKED = ("irlbench.methods", "irlbench.tasks.xarm", "irlbench.tasks.xmagical", "irlbench.tasks.pusher",
+           "irlbench.tasks.mujoco", "torch", "mujoco", "pymunk", "stable_baselines3")
+"""What builds envs or fits models: a report must be drawn without any of it. gymnasium's registry is allowed:
+``import irlbench.tasks`` registers the task ids with it by string entry points, which builds no env."""
+
+REPORT_WITHOUT_ENVS_OR_MODELS = """
+import sys
+
+BLOCKED = {blocked!r}
+
+
+def blocked(name):
+    return any(name == b or name.startswith(b + ".") for b in BLOCKED)
+
+
+class Refuse:
+    def find_spec(self, name, path=None, target=None):
+        if blocked(name):
+            raise ImportError(name + " is blocked: a report is drawn from records only")
+        return None
+
+
+sys.meta_path.insert(0, Refuse())
+from irlbench.cli import main
+
+rc = main(["report", {proto!r}, "--profile", "smoke", "--out", {out!r}])
+print("imported:", sorted(m for m in sys.modules if blocked(m)))
+sys.exit(rc)
+"""
+
 
 def test_report_of_a_toy_protocol(tmp_path):
     out = tmp_path / "out"
@@ -21,7 +51,7 @@ def test_report_of_a_toy_protocol(tmp_path):
     proto = load_protocol(write(tmp_path, other))
     summary = run_protocol(proto, "smoke", out, SerialExecutor())
     assert summary.reused == 4  # both methods' runs are the same computation as toy's
-    path = make_report(proto, "smoke", out, offline_check=False)
+    path = make_report(proto, "smoke", out)
     text = path.read_text()
     assert "4 of 4 runs finished" in text and "4 runs reused from protocol `toy`" in text
     assert "## The paper's ordering of methods" in text
@@ -38,12 +68,48 @@ def test_report_of_a_toy_protocol(tmp_path):
     assert set(frame.reused_from) == {"toy"} and set(frame.method) == {"env_reward", "graphirl"}
     for name in ("success_vs_steps.png", "success_vs_steps.pdf"):
         assert (path.parent / name).stat().st_size > 0
+    # What each method is, from the protocol record: the preset's name and why.
+    assert "- `env_reward`, `graphirl`: `paper` — the paper's settings" in text
     # The toy task logs its distance to the goal: the report shows it as a secondary measure.
     assert "## Secondary measures (not the paper's metric)" in text and "`final_distance`" in text
     assert "final_distance" in frame and frame.final_distance.notna().all()
     # The chance level: a zero-action policy on the same evaluation episodes, one per seed.
     assert "## Zero-action reference" in text
     assert "| toy/reach:point:standard | 2 | 0.00 [0.00, 0.00] |" in text
+    zero = [json.loads(p.read_text()) for p in (path.parent / "measurements" / "zero_action").glob("*.json")]
+    assert sorted(r["spec"]["params"]["seed"] for r in zero) == [0, 1]  # one record per task and seed
+
+
+def test_a_report_is_drawn_from_records_with_no_env_and_no_method_code_importable(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = tmp_path / "out"
+    proto_path = write(tmp_path, TOY)
+    run_protocol(load_protocol(proto_path), "smoke", out, SerialExecutor())
+    (out / "cache").rename(tmp_path / "elsewhere")  # no model to load either
+    script = REPORT_WITHOUT_ENVS_OR_MODELS.format(blocked=BLOCKED, proto=str(proto_path), out=str(out))
+    root = Path(__file__).resolve().parents[2]
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=root, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "imported: []" in done.stdout and "report written to" in done.stdout
+    text = (out / "toy" / "smoke" / "report.md").read_text()
+    assert "## Zero-action reference" in text and "## Offline reward check" in text
+    assert "![reward curves, toy/reach:point:standard](reward_curves.png)" in text  # drawn from the record
+
+
+def test_an_old_protocol_record_names_the_command_that_writes_the_new_one(tmp_path):
+    out = tmp_path / "out"
+    run_protocol(load_protocol(write(tmp_path, TOY)), "smoke", out, SerialExecutor(), measure=())
+    record = out / "toy" / "smoke" / "protocol.json"
+    old = {k: v for k, v in json.loads(record.read_text()).items() if k in ("name", "version", "fingerprint")}
+    record.write_text(json.dumps(old))
+    from irlbench.tasks.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"predates the report's protocol record.*`irlbench run toy --profile smoke "
+                                          r"--out .*` writes it"):
+        make_report("toy", "smoke", out)
 
 
 def test_secondary_measures_count_only_the_runs_that_recorded_them():
@@ -152,9 +218,10 @@ def test_read_calibration_none_when_absent_and_a_clear_error_when_malformed(tmp_
 
 
 def test_the_committed_calibration_is_readable():
-    from irlbench.protocols.speed import CALIBRATION_PATH, read_calibration
+    from irlbench.protocols.speed import read_calibration
+    from irlbench.reports.report import CALIBRATION
 
-    cal = read_calibration(CALIBRATION_PATH)
+    cal = read_calibration(CALIBRATION)  # the file the reports scale their hours by
     assert cal is not None and cal["notes_reference_speed"] > 0 and len(cal["rounds"]) >= 3
 
 

@@ -1,6 +1,8 @@
+"""The measurements behind the reward-curve figures and the offline check (irlbench.protocols.measure)."""
+
 import numpy as np
 from irlbench.methods.registry import get_learner
-from irlbench.reports.reward_curves import embedding_spread, example_episodes, kendall_tau_on_demos
+from irlbench.protocols.measure import embedding_spread, example_episodes, kendall_tau_on_demos
 from irlbench.tasks.demos import DemoRequest, collect_demos
 
 
@@ -8,6 +10,23 @@ def test_example_episodes_two_successes_and_one_failure():
     eps = example_episodes("toy/reach")
     assert [e.success for e in eps] == [True, True, False]
     assert "failure" in eps[-1].label and all(len(e.batch) == 25 for e in eps)
+
+
+def test_an_episodes_record_holds_the_models_reward_along_those_episodes(tmp_path):
+    from irlbench.protocols.measure import measure
+    from irlbench.protocols.records import MeasureRecord, MeasureSpec
+
+    spec = MeasureSpec("episodes", {"fit_key": "-", "task": "toy/reach:point:standard", "views": [],
+                                    "image_size": 84, "rollout_seed": 1000, "slow_factors": [0.2, 0.1, 0.05]},
+                       fit={"method": "env_reward", "config": [], "demos": None, "fit_seed": 0, "code_version": 1,
+                            "preset": ""}, labels={"task": "toy/reach:point:standard", "method": "env_reward"})
+    rec = measure(spec, tmp_path / "cache")
+    record = MeasureRecord.load(rec.save(tmp_path))
+    eps = example_episodes("toy/reach")
+    assert [e["label"] for e in record.values["episodes"]] == [e.label for e in eps]
+    for stored, ep in zip(record.values["episodes"], eps):  # env_reward's reward is the env's own
+        assert np.allclose(stored["rewards"], ep.batch.env_rewards) and stored["success"] == ep.success
+    assert record.id == spec.id and record.spec["params"]["task"] == "toy/reach:point:standard"
 
 
 def test_kendall_tau_separates_a_trained_reward_from_a_shuffled_one():

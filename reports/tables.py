@@ -1,13 +1,12 @@
-"""Results as pandas frames: one row per (run, evaluation point), and one per run (final numbers)."""
+"""Run records as pandas frames: one row per (run, evaluation point), and one per run (final numbers)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pandas as pd
-
-from protocols.runner import iter_results
-from tasks.errors import ConfigError
+from irlbench.protocols.records import iter_results
+from irlbench.tasks.errors import ConfigError
 
 
 def curves_frame(out: Path, protocol: str, profile: str) -> pd.DataFrame:
