@@ -86,8 +86,8 @@ def cmd_demos(args) -> int:
 def cmd_fit(args) -> int:
     from irlbench.methods.fitting import FitSpec, fit_or_load, is_fitted, model_folder
     from irlbench.methods.registry import get_learner
-    from irlbench.protocols.speed import reference_speed
     from irlbench.protocols.measure import kendall_tau_on_demos
+    from irlbench.protocols.speed import reference_speed
     from irlbench.tasks import get_task
     from irlbench.tasks.demos import DemoSelection
 

@@ -18,6 +18,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 import torch
+
 from irlbench.tasks.demos import DemoSet, Trajectory
 from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError, UnknownNameError
 

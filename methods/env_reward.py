@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from irlbench.methods.base import LogFn, ObsBatch, RewardLearner, RewardModel
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ShapeError

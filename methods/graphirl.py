@@ -40,6 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch import nn
+
 from irlbench.methods.base import PAPER, LogFn, ObsBatch, Preset, RewardLearner
 from irlbench.methods.nets.goal_reward import EmbeddingRewardModel
 from irlbench.methods.nets.optim import adam_step
@@ -47,7 +49,6 @@ from irlbench.methods.nets.samplers import SAMPLERS, make_sampler, sample_videos
 from irlbench.methods.nets.tcc import LOSS_TYPES, SIMILARITIES, tcc_loss
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError
-from torch import nn
 
 # xArm box augmentation (§1.1): drawn once per sampled video, applied to all its frames.
 FLIP_PROB = 0.3

@@ -34,6 +34,7 @@ from typing import ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
+
 from irlbench.methods.base import LogFn, RewardLearner
 from irlbench.methods.nets.encoders import (
     VISION_BUDGETS,

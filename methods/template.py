@@ -28,10 +28,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch import nn
+
 from irlbench.methods.base import LogFn, ObsBatch, RewardLearner, RewardModel
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ConfigError, ShapeError
-from torch import nn
 
 # --- 1. The config: every hyperparameter, with the paper's value as its default -------------------
 

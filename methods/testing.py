@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 import torch
+
 from irlbench.methods.base import INPUTS, ObsBatch, RewardLearner, RewardModel
 from irlbench.methods.registry import get_learner, load_model, names, registered
 from irlbench.tasks.demos import DemoSet

@@ -37,6 +37,7 @@ from typing import ClassVar
 
 import numpy as np
 import torch
+
 from irlbench.methods.base import LogFn, RewardLearner
 from irlbench.methods.nets.encoders import (
     VISION_BUDGETS,

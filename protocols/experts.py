@@ -19,6 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+
 from irlbench.protocols.rl import train_sac
 from irlbench.protocols.spec import RLConfig, versions
 from irlbench.tasks.xmagical.experts import SAC_ACTOR_MODULES, SAC_FORMAT

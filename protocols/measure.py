@@ -28,8 +28,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from irlbench.protocols.records import MeasureRecord, MeasureSpec, utc_now
 from scipy.stats import kendalltau
+
+from irlbench.protocols.records import MeasureRecord, MeasureSpec, utc_now
 
 if TYPE_CHECKING:
     from irlbench.methods.base import ObsBatch, RewardModel

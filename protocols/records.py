@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from irlbench.protocols.spec import RunResult, content_hash
 from irlbench.tasks.errors import ConfigError, CorruptFileError
 

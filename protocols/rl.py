@@ -17,11 +17,12 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from irlbench.methods.base import ObsBatch, RewardModel
-from irlbench.protocols.spec import RLConfig
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
+
+from irlbench.methods.base import ObsBatch, RewardModel
+from irlbench.protocols.spec import RLConfig
 
 SECONDARY = {"distance": "final_distance", "success_05": "success_05", "success_15": "success_15"}
 """``info`` key at an episode's last step -> name of its mean in an evaluation's results."""

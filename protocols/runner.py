@@ -59,6 +59,7 @@ def _make_demo_set(req, cache: Path) -> str:
 def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | None = None) -> RunResult:
     """One run, start to finish: reward model (cached), SAC on it, evaluation curve."""
     import torch
+
     from irlbench.methods.registry import get_learner
     from irlbench.protocols.rl import train_sac
     from irlbench.tasks import get_task

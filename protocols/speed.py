@@ -26,6 +26,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
+
 from irlbench.tasks.errors import ConfigError
 
 REFERENCE_WORK = "a 26-256-256-1 MLP, batch 256: forward, backward, Adam step, on 1 thread"

@@ -20,6 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+
 from irlbench.reports.stats import bootstrap_ci  # noqa: E402
 
 COLORS = {"env_reward": "black", "graphirl": "tab:red", "xirl": "tab:blue", "tcn": "tab:green", "lifs": "tab:purple"}

@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.stats import mannwhitneyu
+
 from irlbench.protocols.records import ProtocolRecord
 from irlbench.tasks.errors import ConfigError, CorruptFileError
-from scipy.stats import mannwhitneyu
 
 BASELINE_DIR = Path(__file__).parent / "baselines"
 ALPHA = 0.05

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pandas as pd
+
 from irlbench.protocols.records import iter_results
 from irlbench.tasks.errors import ConfigError
 

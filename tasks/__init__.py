@@ -18,6 +18,7 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium as gym
+
 from irlbench.tasks.base import Policy, Task, TaskSpec
 from irlbench.tasks.errors import ConfigError, CorruptFileError, IrlbenchError, ShapeError, UnknownNameError
 from irlbench.tasks.registry import Registry

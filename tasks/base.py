@@ -21,10 +21,12 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, ClassVar, Protocol
 
 import numpy as np
+
 from irlbench.tasks.errors import ConfigError, UnknownNameError
 
 if TYPE_CHECKING:
     import gymnasium as gym
+
     from irlbench.tasks.demos import Trajectory
 
 _SPEC_RE = re.compile(r"^(?P<task>[a-z0-9_\-]+/[a-z0-9_\-]+)(:(?P<emb>[a-z0-9_\-]*))?(:(?P<var>[a-z0-9_\-]*))?$")

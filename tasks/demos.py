@@ -23,6 +23,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+
 from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError
 
 FORMAT_VERSION = 1

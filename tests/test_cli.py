@@ -42,10 +42,9 @@ def test_speed_prints_the_ratio_and_writes_a_calibration_reports_can_read(tmp_pa
 def test_speed_calibration_is_read_from_the_path_its_caller_names(tmp_path):
     import re
 
+    from irlbench.cli import committed_speed_calibration
     from irlbench.protocols.speed import read_calibration, write_calibration
     from irlbench.tasks.errors import IrlbenchError
-
-    from irlbench.cli import committed_speed_calibration
 
     assert read_calibration() is None  # protocols know no file of their own
     assert read_calibration(tmp_path / "none.json") is None
@@ -101,7 +100,6 @@ def test_agreement_probe_reads_our_controller_by_its_module_path():
     from pathlib import Path
 
     from irlbench.tasks.xmagical import controller
-
     from irlbench.tools.xmagical_agreement import PROBE, controller_path
 
     assert PROBE.is_file() and controller_path() == Path(controller.__file__).resolve()

@@ -7,6 +7,7 @@ GraphIRL's Kendall tau on held-out hand demos >= 0.8.
 from __future__ import annotations
 
 import pytest
+
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import RayExecutor, run_protocol
 from irlbench.reports.report import make_report

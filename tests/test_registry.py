@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from irlbench.methods.registry import get_learner, names, registered
 from irlbench.tasks.errors import ConfigError, UnknownNameError
 from irlbench.tasks.registry import Registry

@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import RayExecutor, run_protocol
 from irlbench.reports.regression import baseline_path, compare, read_baseline

@@ -9,6 +9,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import TimeLimit
+
 from irlbench.tasks.base import Task, TaskSpec
 from irlbench.tasks.demos import Trajectory
 

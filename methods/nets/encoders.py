@@ -24,6 +24,8 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
+
 from irlbench.methods.base import ObsBatch, Preset
 from irlbench.methods.nets.frames import (
     AUGMENTATIONS,
@@ -38,7 +40,6 @@ from irlbench.methods.nets.frames import (
 from irlbench.methods.nets.goal_reward import EmbeddingRewardModel, goal_and_scale
 from irlbench.tasks.demos import Trajectory
 from irlbench.tasks.errors import ConfigError, CorruptFileError, UnknownNameError
-from torch import nn
 
 ENCODERS = ("resnet18", "small_cnn")
 

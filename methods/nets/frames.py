@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 import torch.nn.functional as F
+
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ConfigError, ShapeError
 

@@ -19,10 +19,11 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
+
 from irlbench.methods.base import ObsBatch, RewardModel
 from irlbench.tasks.demos import Trajectory
 from irlbench.tasks.errors import ConfigError, ShapeError
-from torch import nn
 
 
 def goal_and_scale(first: np.ndarray | torch.Tensor, last: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, float]:

@@ -14,6 +14,7 @@ from abc import ABC, abstractmethod
 from typing import ClassVar
 
 import numpy as np
+
 from irlbench.tasks.errors import ConfigError, ShapeError, UnknownNameError
 
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+
 from irlbench.tasks.errors import ConfigError, ShapeError
 
 LOSS_TYPES = ("regression_mse", "regression_mse_var", "regression_huber", "classification")

@@ -18,6 +18,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
+
 from irlbench.tasks.errors import ShapeError
 from irlbench.tasks.mujoco.camera import Projector, geom_box_corners
 from irlbench.tasks.mujoco.render import ViewRenderer

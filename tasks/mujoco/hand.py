@@ -16,6 +16,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
+
 from irlbench.tasks.mujoco.camera import Projector, geom_box_corners
 from irlbench.tasks.mujoco.mjcf import numbers, rgba
 from irlbench.tasks.mujoco.recording import empty_frames, rounded

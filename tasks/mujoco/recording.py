@@ -13,6 +13,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
 from irlbench.tasks.base import Policy
 from irlbench.tasks.demos import Trajectory
 

@@ -13,6 +13,7 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 from gymnasium.wrappers import TimeLimit
+
 from irlbench.tasks.base import Policy, Task, TaskSpec
 from irlbench.tasks.demos import Trajectory
 

@@ -14,6 +14,7 @@ from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
+
 from irlbench.tasks.base import Policy
 from irlbench.tasks.demos import Trajectory
 from irlbench.tasks.mujoco.env import MujocoTaskEnv

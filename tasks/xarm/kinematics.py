@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+
 from irlbench.tasks.xarm.scene import ARM_JOINTS, EE_QUAT, HOME_QPOS
 
 

@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import mujoco
 import numpy as np
+
 from irlbench.tasks.demos import Trajectory
 from irlbench.tasks.mujoco.camera import geom_box_corners, local_box_corners
 from irlbench.tasks.mujoco.env import finite_vector, option_vector, unwrapped_with

@@ -14,6 +14,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import mujoco
 import numpy as np
+
 from irlbench.tasks.demos import Trajectory
 from irlbench.tasks.mujoco.camera import local_box_corners
 from irlbench.tasks.mujoco.env import finite_vector, option_vector, unwrapped_with

@@ -14,6 +14,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import mujoco
 import numpy as np
+
 from irlbench.tasks.demos import Trajectory
 from irlbench.tasks.mujoco.env import option_vector
 from irlbench.tasks.mujoco.hand import HandScene, draw_look

@@ -33,6 +33,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+
 from irlbench.tasks.mujoco.hand import HAND_QUAT, DemoLook, hand_body_xml
 from irlbench.tasks.mujoco.mjcf import numbers, rgba
 

@@ -30,6 +30,7 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
+
 from irlbench.tasks.errors import ConfigError, CorruptFileError
 from irlbench.tasks.xmagical.controller import Sweeper, SweepParams
 

@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, field
 
 import pymunk as pm
+
 from irlbench.tasks.xmagical import entities as E
 
 

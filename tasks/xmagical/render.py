@@ -15,6 +15,7 @@ import math
 from functools import lru_cache
 
 import numpy as np
+
 from irlbench.tasks.xmagical import entities as E
 
 

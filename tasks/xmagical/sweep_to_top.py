@@ -13,6 +13,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import TimeLimit
+
 from irlbench.tasks.base import Policy, Task, TaskSpec
 from irlbench.tasks.demos import Trajectory
 from irlbench.tasks.errors import ConfigError, IrlbenchError, ShapeError, UnknownNameError

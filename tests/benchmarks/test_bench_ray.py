@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 
 import pytest
+
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import RayExecutor, run_protocol
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import statistics
 
 import pytest
+
 from irlbench.methods.registry import get_learner
 from irlbench.protocols.rl import train_sac
 from irlbench.protocols.spec import RLConfig

@@ -23,6 +23,7 @@ import time
 import numpy as np
 import pytest
 import torch
+
 from irlbench.methods.base import ObsBatch
 from irlbench.methods.nets.encoders import build_encoder
 from irlbench.methods.nets.frames import video_batch

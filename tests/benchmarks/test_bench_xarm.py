@@ -17,6 +17,7 @@ import time
 import mujoco
 import numpy as np
 import pytest
+
 from irlbench.tasks import get_task
 
 pytestmark = pytest.mark.benchmark

@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 import pytest
-from irlbench.tasks.xmagical.sweep_to_top import SweepToTopTask
 
+from irlbench.tasks.xmagical.sweep_to_top import SweepToTopTask
 from irlbench.tools.xmagical_agreement import CREATE_HINT, ref_python, run_probe
 
 pytestmark = pytest.mark.benchmark

@@ -13,6 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+
 from irlbench.methods.graphirl import GraphIRLLearner, GraphIRLModel
 from irlbench.tasks.demos import DemoSet, Trajectory
 

@@ -13,12 +13,12 @@ import re
 
 import numpy as np
 import pytest
+
 from irlbench.methods.base import ObsBatch
 from irlbench.methods.registry import BUILTINS, get_learner, names
 from irlbench.methods.template import TemplateLearner
 from irlbench.methods.testing import ConformanceError, check_learner
 from irlbench.tasks.demos import DemoSet, Trajectory
-
 from tests.methods.conftest import make_reach_trajectory
 
 SIZE = 16

@@ -6,6 +6,7 @@ import re
 
 import pytest
 import torch
+
 from irlbench.methods.nets.encoders import (
     ResNet18,
     SmallCNN,

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from irlbench.methods import ObsBatch, get_learner, load_model
 from irlbench.methods.env_reward import EnvRewardConfig, EnvRewardLearner, EnvRewardModel
 from irlbench.tasks.demos import DemoSet

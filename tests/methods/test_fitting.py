@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 
 import pytest
+
 from irlbench.methods.base import RewardLearner
 from irlbench.methods.fitting import FitSpec, fit_or_load, is_fitted, model_folder
 from irlbench.methods.graphirl import GraphIRLLearner
 from irlbench.methods.registry import registered
 from irlbench.protocols.spec import RLConfig, RunSpec
 from irlbench.tasks.demos import DemoSelection
-
 from tests.methods.conftest import TEST_GRAPHIRL
 
 DEMOS = DemoSelection(specs=("toy/reach",), demonstrator="scripted", n=4, seed=0)

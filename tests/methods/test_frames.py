@@ -8,9 +8,9 @@ import re
 import numpy as np
 import pytest
 import torch
+
 from irlbench.methods.nets import frames as fr
 from irlbench.tasks.errors import ConfigError, ShapeError
-
 from tests.methods.test_conformance import video_demos
 
 

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from scipy.stats import kendalltau
+
 from irlbench.methods import ObsBatch, get_learner, load_model
 from irlbench.methods.graphirl import (
     GraphIRLConfig,
@@ -20,7 +22,6 @@ from irlbench.methods.graphirl import (
 )
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError
-from scipy.stats import kendalltau
 
 
 def tiny_fit(demos: DemoSet, base: dict, seed: int, **overrides) -> GraphIRLModel:

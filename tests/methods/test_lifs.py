@@ -7,10 +7,10 @@ import re
 import numpy as np
 import pytest
 import torch
+
 from irlbench.methods import ObsBatch, get_learner
 from irlbench.methods.lifs import LIFSConfig, LIFSLearner, alignment_loss, reconstruction_loss
 from irlbench.tasks.errors import ConfigError
-
 from tests.methods.test_conformance import TINY, video_demos
 
 

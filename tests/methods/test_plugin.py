@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from irlbench.methods.registry import get_learner, names, rescan_plugins
 from irlbench.methods.testing import check_learner
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import SerialExecutor, run_protocol
 from irlbench.protocols.spec import RunResult
-
 from tests.methods.test_conformance import video_demos
 from tests.toy_task import toy_protocol
 

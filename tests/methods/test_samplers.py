@@ -6,6 +6,7 @@ import re
 
 import numpy as np
 import pytest
+
 from irlbench.methods.nets.samplers import (
     SAMPLERS,
     AllSampler,

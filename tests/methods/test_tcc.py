@@ -8,6 +8,7 @@ import re
 import numpy as np
 import pytest
 import torch
+
 from irlbench.methods.nets.tcc import LOSS_TYPES, SIMILARITIES, scaled_similarity, tcc_loss
 from irlbench.tasks.errors import ConfigError, ShapeError
 

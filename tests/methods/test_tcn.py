@@ -7,10 +7,10 @@ import re
 import numpy as np
 import pytest
 import torch
+
 from irlbench.methods import ObsBatch, get_learner
 from irlbench.methods.tcn import MARGIN, TCNConfig, TCNLearner, sample_pairs, tcn_loss
 from irlbench.tasks.errors import ConfigError, ShapeError
-
 from tests.methods.test_conformance import TINY, short_video_demos, video_demos
 
 

@@ -4,19 +4,19 @@ from __future__ import annotations
 
 import re
 
+import numpy as np
+import pytest
+from scipy.stats import kendalltau
+
 import irlbench.methods.graphirl
 import irlbench.methods.nets.tcc
 import irlbench.methods.xirl
-import numpy as np
-import pytest
 from irlbench.methods import ObsBatch, get_learner
 from irlbench.methods.xirl import XIRLConfig, XIRLLearner, XIRLModel
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import SerialExecutor, run_protocol
 from irlbench.protocols.spec import RunResult
 from irlbench.tasks.errors import ConfigError, ShapeError
-from scipy.stats import kendalltau
-
 from tests.methods.conftest import make_reach_demos
 from tests.methods.test_conformance import TINY, video_demos
 from tests.toy_task import toy_protocol

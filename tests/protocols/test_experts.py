@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+
 from irlbench.protocols.experts import train_sac_expert
 from irlbench.protocols.spec import RLConfig
 from irlbench.tasks import get_task
@@ -29,9 +30,10 @@ def test_trained_expert_round_trips_into_demos(tmp_path, monkeypatch):
 
 
 def test_saved_actor_acts_like_the_sac_agent(tmp_path):
+    from stable_baselines3 import SAC
+
     from irlbench.protocols.experts import save_actor
     from irlbench.tasks.xmagical.experts import SACExpert
-    from stable_baselines3 import SAC
 
     task = get_task("xmagical/sweep-to-top")
     env = task.make_env(task.resolve("xmagical/sweep-to-top:gripper"))

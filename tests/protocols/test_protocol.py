@@ -6,10 +6,10 @@ import re
 from pathlib import Path
 
 import pytest
+
 from irlbench.protocols.protocol import available, load_protocol
 from irlbench.protocols.spec import RunSpec
 from irlbench.tasks.errors import ConfigError, UnknownNameError
-
 from tests.toy_task import toy_protocol
 
 TOY = toy_protocol("toy", ["env_reward", "graphirl"], seeds=2, total_steps=300, eval_every=150, tail="""

@@ -6,9 +6,9 @@ import json
 from pathlib import Path
 
 import pytest
+
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import RayExecutor, SerialExecutor, run_protocol
-
 from tests.toy_task import toy_protocol
 
 from .test_protocol import write

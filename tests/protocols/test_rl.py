@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from irlbench.methods.base import ObsBatch, RewardModel
-from irlbench.protocols.rl import LearnedRewardVecEnv, evaluate
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from irlbench.methods.base import ObsBatch, RewardModel
+from irlbench.protocols.rl import LearnedRewardVecEnv, evaluate
 from tests.toy_task import ToyExpert, ToyReachTask
 
 

@@ -6,6 +6,7 @@ import json
 import shutil
 
 import pytest
+
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import ProtocolMismatchError, SerialExecutor, run_protocol
 from irlbench.protocols.spec import RunResult

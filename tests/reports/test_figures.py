@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+
 from irlbench.reports.figures import curve_figure, demo_count_figure, embodiment_grid_figure, reward_curve_figure
 
 

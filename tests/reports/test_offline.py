@@ -7,15 +7,15 @@ from __future__ import annotations
 import json
 import shutil
 
-import irlbench.protocols.measure as measure_mod
 import pytest
+
+import irlbench.protocols.measure as measure_mod
 from irlbench.protocols.measure import migrate_offline_check
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.records import MeasureRecord, iter_measurements
 from irlbench.protocols.runner import SerialExecutor, run_protocol
 from irlbench.reports.report import make_report
 from irlbench.tasks.errors import ConfigError, CorruptFileError
-
 from tests.protocols.test_protocol import TOY, write
 
 TWO_COUNTS = TOY.replace('demonstrator = "scripted"', 'demonstrator = "scripted"\nfractions = [0.5, 1.0]')

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pandas as pd
 import pytest
+
 from irlbench.reports.ordering import AT_FLOOR, check_ordering, ordering_markdown
 from irlbench.reports.published import ORDERINGS
 

@@ -6,6 +6,7 @@ import json
 
 import pandas as pd
 import pytest
+
 from irlbench.reports.regression import compare, read_baseline
 from irlbench.tasks.errors import ConfigError, CorruptFileError
 

@@ -6,10 +6,10 @@ import json
 
 import pandas as pd
 import pytest
+
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import SerialExecutor, run_protocol
 from irlbench.reports.report import make_report
-
 from tests.protocols.test_protocol import TOY, write
 
 BLOCKED = ("irlbench.methods", "irlbench.tasks.xarm", "irlbench.tasks.xmagical", "irlbench.tasks.pusher",
@@ -114,6 +114,7 @@ def test_an_old_protocol_record_names_the_command_that_writes_the_new_one(tmp_pa
 
 def test_secondary_measures_count_only_the_runs_that_recorded_them():
     import numpy as np
+
     from irlbench.reports.report import secondary_markdown
 
     rows = [{"task": "t", "method": m, "n_demos": 0, "seed": s, "success": 0.0,
@@ -227,6 +228,7 @@ def test_the_committed_calibration_is_readable():
 
 def test_sac_speed_and_calibrate_measure_positive_rates_and_leave_the_caller_alone():
     import torch
+
     from irlbench.protocols.speed import calibrate
 
     threads = torch.get_num_threads()
@@ -242,6 +244,7 @@ def test_sac_speed_and_calibrate_measure_positive_rates_and_leave_the_caller_alo
 
 def test_reference_speed_leaves_the_callers_random_stream_and_threads_alone():
     import torch
+
     from irlbench.protocols.speed import reference_speed
 
     threads = torch.get_num_threads()

@@ -8,12 +8,12 @@ import re
 
 import numpy as np
 import pytest
+
+from irlbench.cli import main
 from irlbench.protocols.measure import alignment_tau, reward_time_tau
 from irlbench.protocols.records import iter_measurements
 from irlbench.reports.reward_check import PROFILES, VISION, CheckProfile, parse_overrides, reward_check
 from irlbench.tasks.errors import ConfigError, UnknownNameError
-
-from irlbench.cli import main
 from tests.toy_task import ToyReachTask
 
 TINY = CheckProfile("smoke", train_demos=6, heldout_demos=3, image_size=16, rollouts=2, presets={"xirl": "cpu"},

@@ -1,6 +1,7 @@
 """The measurements behind the reward-curve figures and the offline check (irlbench.protocols.measure)."""
 
 import numpy as np
+
 from irlbench.methods.registry import get_learner
 from irlbench.protocols.measure import embedding_spread, example_episodes, kendall_tau_on_demos
 from irlbench.tasks.demos import DemoRequest, collect_demos

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from irlbench.reports.stats import bootstrap_ci, iqm, stratified_bootstrap_ci, summarize
 
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from irlbench.tasks import get_task
 from irlbench.tasks.demos import Trajectory
 from irlbench.tasks.pusher.state_pusher import StatePusherEnv

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from irlbench.tasks import ConfigError, CorruptFileError, ShapeError, TaskSpec, UnknownNameError, get_task
 from irlbench.tasks.demos import DemoRequest, DemoSet, collect_demos, load_or_collect
 

@@ -15,12 +15,12 @@ import re
 import warnings
 
 import gymnasium as gym
-import irlbench.tasks
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from irlbench.tasks import ShapeError, UnknownNameError, get_task
 
+import irlbench.tasks
+from irlbench.tasks import ShapeError, UnknownNameError, get_task
 from tests.tasks.mujoco_cases import CASES, DEMO_CASES, Case, check_info, recorded_demos
 
 each_task = pytest.mark.parametrize("case", CASES, ids=str)

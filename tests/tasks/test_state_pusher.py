@@ -10,9 +10,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import (also 
 
 import numpy as np
 import pytest
+
 from irlbench.tasks.mujoco.hand import HandScene
 from irlbench.tasks.pusher import state_pusher as S
-
 from tests.tasks.mujoco_cases import env_fixture, recorded_demos, task_fixture
 
 SPEC = "mujoco/state-pusher"

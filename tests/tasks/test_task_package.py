@@ -9,8 +9,9 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
-import irlbench.tasks
 import pytest
+
+import irlbench.tasks
 
 TASKS_DIR = Path(irlbench.tasks.__file__).parent
 TASK_MODULES = {  # one file per MuJoCo task

@@ -9,10 +9,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import (also 
 
 import numpy as np
 import pytest
+
 from irlbench.tasks.mujoco.hand import HandScene
 from irlbench.tasks.xarm import peg_in_box as G
 from irlbench.tasks.xarm.scene import BOX_GOAL_OFFSET, BOX_WALLS, GRASP_OFFSET, SceneOptions, build_scene_xml
-
 from tests.tasks.mujoco_cases import env_fixture, recorded_demos, task_fixture
 
 SPEC = "xarm/peg-in-box"

@@ -9,12 +9,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import (also 
 
 import numpy as np
 import pytest
+
 from irlbench.tasks.mujoco.camera import camera_matrix
 from irlbench.tasks.mujoco.hand import HandScene
 from irlbench.tasks.xarm import push as P
 from irlbench.tasks.xarm.arm import EFFECTOR_BOX_HALF, GOAL_CENTRE, GOAL_RANGE, START_CENTRE, START_HIGH, START_LOW
 from irlbench.tasks.xarm.scene import TABLE_TOP_Z, SceneOptions, build_scene_xml
-
 from tests.tasks.mujoco_cases import env_fixture, recorded_demos, task_fixture
 
 SPEC = "xarm/push"

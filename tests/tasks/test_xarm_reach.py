@@ -10,6 +10,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import (also 
 import mujoco
 import numpy as np
 import pytest
+
 from irlbench.tasks.demos import DemoRequest, Trajectory, collect_demos
 from irlbench.tasks.mujoco.camera import camera_matrix
 from irlbench.tasks.mujoco.hand import HAND_QUAT, HandScene
@@ -17,7 +18,6 @@ from irlbench.tasks.xarm import reach as R
 from irlbench.tasks.xarm.arm import EFFECTOR_BOX_HALF, MOCAP_Z
 from irlbench.tasks.xarm.kinematics import ArmIK
 from irlbench.tasks.xarm.scene import GRASP_OFFSET, TABLE_TOP_Z, SceneOptions, SceneStyle, build_scene_xml
-
 from tests.tasks.mujoco_cases import env_fixture, recorded_demos, task_fixture
 
 SPEC = "xarm/reach"

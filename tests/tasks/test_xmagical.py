@@ -9,10 +9,11 @@ import subprocess
 import sys
 
 import gymnasium as gym
-import irlbench.tasks
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+
+import irlbench.tasks
 from irlbench.tasks.base import TaskSpec
 from irlbench.tasks.errors import ConfigError, ShapeError, UnknownNameError
 from irlbench.tasks.xmagical import entities as E
