@@ -24,7 +24,29 @@ def _overrides(pairs: list[str]) -> dict:
     return out
 
 
+def _at_least(flag: str, value: int, low: int) -> None:
+    """A numeric flag below its bound is an error naming the flag, before any work."""
+    from irlbench.tasks.errors import ConfigError
+
+    if value < low:
+        raise ConfigError(f"{flag} must be at least {low}, got {value}; pass {flag} {low} or more")
+
+
+def _output_folder(path: Path, what: str = "results", flag: str = "--out") -> Path:
+    """``path`` checked writable (created if missing) before a command does any work."""
+    from irlbench.protocols.records import check_output_folder
+
+    return check_output_folder(path, what, flag)
+
+
+def _demo_flags(args) -> None:
+    _at_least("--n", args.n, 1)
+    _at_least("--seed", args.seed, 0)
+    _at_least("--image-size", args.image_size, 1)
+
+
 def cmd_list(args) -> int:
+    status = 0
     if args.what == "tasks":
         from irlbench.tasks import get_task, registry
 
@@ -33,10 +55,25 @@ def cmd_list(args) -> int:
             print(f"{name:28s} embodiments={','.join(t.embodiments)} variants={','.join(t.variants)} "
                   f"demonstrators={','.join(t.demonstrators)} demos={t.full_demo_count}")
     elif args.what == "methods":
-        from irlbench.methods.registry import get_learner, names
+        import warnings
 
-        for name in names():
-            learner = get_learner(name)
+        from irlbench.methods.registry import PluginError, PluginWarning, get_learner, names
+
+        with warnings.catch_warnings(record=True) as ignored:  # plugins shadowed by a name taken before them
+            warnings.simplefilter("always", PluginWarning)
+            known = names()
+        for w in ignored:
+            if issubclass(w.category, PluginWarning):
+                print(f"irlbench: warning: {w.message}", file=sys.stderr)
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        for name in known:
+            try:
+                learner = get_learner(name)
+            except PluginError as e:  # one broken plugin must not hide the other methods
+                print(f"irlbench: error: {e}", file=sys.stderr)
+                status = 1
+                continue
             print(f"{name:12s} consumes={','.join(sorted(learner.consumes)) or '-'}")
     else:
         from irlbench.protocols.protocol import available, load_protocol
@@ -44,7 +81,7 @@ def cmd_list(args) -> int:
         for name in available():
             p = load_protocol(name)
             print(f"{name:20s} profiles={','.join(p.profiles)}  {p.description}")
-    return 0
+    return status
 
 
 def demo_progress(stream, lines: int = 10):
@@ -72,6 +109,8 @@ def demo_progress(stream, lines: int = 10):
 def cmd_demos(args) -> int:
     from irlbench.tasks.demos import DemoRequest, load_or_collect
 
+    _demo_flags(args)
+    _output_folder(args.out)
     req = DemoRequest(spec=args.task, n=args.n, seed=args.seed, demonstrator=args.demonstrator or "",
                       views=tuple(args.views or ()), image_size=args.image_size)
     demos = load_or_collect(req, args.out / "cache" / "demos", progress=demo_progress(sys.stderr))
@@ -91,6 +130,9 @@ def cmd_fit(args) -> int:
     from irlbench.tasks import get_task
     from irlbench.tasks.demos import DemoSelection
 
+    _demo_flags(args)
+    _at_least("--fit-seed", args.fit_seed, 0)
+    _output_folder(args.out)
     learner = get_learner(args.method)
     values = {**learner.preset(args.preset).values, **_overrides(args.set or [])}
     learner.make_config(values)  # a bad override fails here, before any demo is made
@@ -131,10 +173,29 @@ def _executor_factory(args):
     return start, started
 
 
+def _resume_command(args, *, how: bool = True) -> str:
+    """The command line that resumes this ``run``/``reproduce``: its protocol as given (name or path), profile,
+    ``--out`` when not the default and selection; with ``how``, also its executor flags."""
+    import shlex
+
+    parts = ["irlbench", args.command, shlex.quote(str(args.protocol)), "--profile", args.profile]
+    if args.out != DEFAULT_OUT:
+        parts += ["--out", shlex.quote(str(args.out))]
+    parts += [f"--task {shlex.quote(t)}" for t in args.task or ()]
+    parts += [f"--method {shlex.quote(m)}" for m in args.method or ()]
+    parts += [flag for flag, on in (("--allow-mixed", args.allow_mixed), ("--no-reuse", args.no_reuse)) if on]
+    if how:
+        parts += [f"--address {shlex.quote(args.address)}"] if args.address else []
+        parts += [f"--workers {args.workers}"] if args.workers else []
+        parts += [flag for flag, on in (("--serial", args.serial), ("--refit-missing", args.refit_missing)) if on]
+    return " ".join(parts)
+
+
 def cmd_run(args) -> int:
     from irlbench.protocols.protocol import load_protocol
     from irlbench.protocols.runner import run_protocol, select_runs
 
+    args.resume_command = _resume_command(args)  # main prints it if this is interrupted
     proto = load_protocol(args.protocol)
     runs = select_runs(proto.expand(args.profile), args.task or (), args.method or ())
     print(f"{proto.name} at profile {args.profile}: {len(runs)} runs, then their measurements; results in {args.out}",
@@ -151,19 +212,22 @@ def cmd_run(args) -> int:
     reused = f", {summary.reused} reused from other protocols" if summary.reused else ""
     print(f"{summary.finished} runs finished, {summary.skipped} already done{reused}; {summary.measured} "
           f"measurements made; {len(summary.failures)} failed ({summary.seconds:.0f} s); results in {summary.folder}")
-    command = " ".join([f"irlbench run {args.protocol} --profile {args.profile} --out {args.out}",
-                        *(f"--task {t}" for t in args.task or ()), *(f"--method {m}" for m in args.method or ())])
-    note = summary.missing_note(command)
+    note = summary.missing_note(_resume_command(args, how=False))
     if note:
         print(note, file=sys.stderr)
     for what, err in summary.failures:
-        print(f"FAILED {what}:\n  {err}", file=sys.stderr)
+        print(f"FAILED {what}:\n  " + err.replace("\n", "\n  "), file=sys.stderr)
+    if summary.failures:
+        print(f"{len(summary.failures)} failed; finished runs are kept. To retry the failed ones, rerun: "
+              f"{args.resume_command}", file=sys.stderr)
     return 1 if summary.failures else 0
 
 
 def cmd_report(args) -> int:
     from irlbench.reports.report import make_report  # reads records only: no env, torch or method code
 
+    if args.out.exists():  # a missing folder is named by make_report (with the command that fills it)
+        _output_folder(args.out)
     path = make_report(args.protocol, args.profile, args.out)
     print(f"report written to {path}")
     return 0
@@ -172,6 +236,8 @@ def cmd_report(args) -> int:
 def cmd_reward_check(args) -> int:
     from irlbench.reports.reward_check import parse_overrides, reward_check
 
+    _at_least("--fit-seed", args.fit_seed, 0)
+    _output_folder(args.out)
     methods = [m for item in args.methods for m in item.split(",") if m]
     models = {}
     for pair in args.model or []:
@@ -205,8 +271,13 @@ def cmd_regress(args) -> int:
     from irlbench.reports.tables import curves_frame, finals_frame
 
     proto = load_protocol(args.protocol)
+    path = args.baseline or baseline_path(proto.name)
+    if args.update_baseline:
+        _output_folder(path.parent, "the baseline", "--baseline")
+    else:
+        read_baseline(path)  # a missing or corrupt baseline fails now, not after the runs
+    _output_folder(args.out)
     # Always a fresh folder: cached demos, models or results would hide the change under test.
-    args.out.mkdir(parents=True, exist_ok=True)
     out = Path(tempfile.mkdtemp(prefix="regress-", dir=args.out))
     executor = SerialExecutor() if args.serial else RayExecutor(address=args.address, num_cpus=args.workers)
     print(f"regression gate: {len(proto.expand(args.profile))} runs of {proto.name} at {args.profile} into {out}",
@@ -218,7 +289,6 @@ def cmd_regress(args) -> int:
     for what, err in summary.failures:
         print(f"FAILED {what}:\n  {err}", file=sys.stderr)
     finals = finals_frame(curves_frame(out, proto.name, args.profile))
-    path = args.baseline or baseline_path(proto.name)
     if args.update_baseline:
         if summary.failures:
             print("not updating the baseline: some runs failed", file=sys.stderr)
@@ -244,7 +314,11 @@ def committed_speed_calibration() -> Path:
 def cmd_speed(args) -> int:
     from irlbench.protocols.speed import calibrate, write_calibration
 
+    _at_least("--rounds", args.rounds, 1)
+    _at_least("--sac-steps", args.sac_steps, 1)
     out = args.out or committed_speed_calibration().parent
+    if args.write:
+        _output_folder(out, "the speed calibration")
     cal = calibrate(rounds=args.rounds, sac_steps=args.sac_steps, progress=lambda line: print(line, file=sys.stderr))
     print(f"this machine: {cal['reference_speed']:.0f} reference updates/s, {cal['ratio']:.2f} per SB3 SAC env "
           f"step/s; so the environment notes' machine ({cal['notes_sac_steps_per_s']:.0f} SAC steps/s) measures "
@@ -266,6 +340,10 @@ def cmd_train_experts(args) -> int:
     from irlbench.protocols.experts import train_sac_expert
     from irlbench.protocols.spec import RLConfig
 
+    _at_least("--experts", args.experts, 1)
+    _at_least("--steps", args.steps, 1)
+    _at_least("--eval-episodes", args.eval_episodes, 1)
+    _output_folder(args.root, "SAC experts", "--root")
     rl = RLConfig(total_steps=args.steps, eval_every=max(args.steps // 10, 1), eval_episodes=args.eval_episodes,
                   learning_starts=min(5000, args.steps // 2))
     for k in range(args.experts):
@@ -389,19 +467,51 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that it unwinds like Ctrl-C (executors closed, Ray shut down)."""
+
+    received = False
+    """Set by the handler: Ray's wait re-raises a signal handler's exception as a plain KeyboardInterrupt."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process at once
+    Terminated.received = True
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
+    import faulthandler
+    import signal
+    import threading
+
     from irlbench.tasks.errors import IrlbenchError
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     args = build_parser().parse_args(argv)
+    on_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if on_main_thread else None
+    dumps_were_on = faulthandler.is_enabled()
+    Terminated.received = False
     try:
         return args.fn(args)
     except IrlbenchError as e:
         print(f"irlbench: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("irlbench: interrupted; finished runs are kept, rerun the same command to resume", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        if not dumps_were_on:  # Ray turned them on; a stop we asked for must not end in stack dumps
+            faulthandler.disable()
+        resume = getattr(args, "resume_command", None)
+        how = f"to resume, rerun: {resume}" if resume else "rerun the same command to resume"
+        terminated = isinstance(e, Terminated) or Terminated.received
+        print(f"irlbench: {'terminated (SIGTERM)' if terminated else 'interrupted'}; finished runs are kept, {how}",
+              file=sys.stderr)
+        return 128 + signal.SIGTERM if terminated else 130
+    finally:
+        if previous is not None:  # None: not ours to restore (off the main thread, or set outside Python)
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -8,10 +8,16 @@ of tensors, read back with ``torch.load(weights_only=True)``): no pickle anywher
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
+import math
+import numbers
 import os
+import types
+import typing
+import warnings
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -22,7 +28,10 @@ import torch
 from irlbench.tasks.demos import DemoSet, Trajectory
 from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError, UnknownNameError
 
-INPUTS = ("frames", "boxes", "state")
+INPUTS = ("frames", "boxes", "states")
+"""What a learner may consume: the names of the ``Trajectory`` / ``ObsBatch`` fields it reads."""
+RENAMED_INPUTS = {"state": "states"}
+"""Old input spellings, still accepted (with a DeprecationWarning) in a learner's ``consumes``."""
 MODEL_FORMAT = 1
 
 LogFn = Callable[[int, Mapping[str, float]], None]
@@ -145,8 +154,12 @@ def read_model_json(folder: Path) -> dict:
         doc = json.loads(path.read_text())
         doc["method"]
     except FileNotFoundError as e:
-        raise CorruptFileError(f"no reward model at {folder} (model.json missing)") from e
-    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise CorruptFileError(f"no reward model at {folder} (model.json missing); give a model folder, or fit "
+                               "the model again") from e
+    except NotADirectoryError as e:
+        raise CorruptFileError(f"{folder} is a file, not a reward model folder; give the folder that holds "
+                               "model.json, or fit the model again") from e
+    except (ValueError, KeyError, TypeError) as e:  # ValueError: JSON and Unicode decoding errors
         raise CorruptFileError(f"{path} is corrupt ({e}); delete {folder} and fit again") from e
     if doc.get("format") != MODEL_FORMAT:
         raise CorruptFileError(f"{path} has format {doc.get('format')}, this irlbench reads {MODEL_FORMAT}")
@@ -161,12 +174,140 @@ def _jsonable(x: object) -> object:
     raise TypeError(f"cannot store {type(x).__name__} in model.json")
 
 
+def canonical_inputs(inputs: Iterable[str], owner: str, stacklevel: int = 2) -> frozenset[str]:
+    """``inputs`` with old spellings (``state``) replaced by the current ones (``states``), with a
+    DeprecationWarning naming ``owner``; ``stacklevel`` as for ``warnings.warn``."""
+    inputs = frozenset(inputs)
+    old = sorted(inputs & set(RENAMED_INPUTS))
+    if not old:
+        return inputs
+    warnings.warn(f"{owner} declares the input {', '.join(map(repr, old))}; it is now spelled "
+                  f"{', '.join(repr(RENAMED_INPUTS[o]) for o in old)} (the ObsBatch/Trajectory field): rename it "
+                  "there (the old spelling is read as the new one for now)", DeprecationWarning, stacklevel=stacklevel)
+    return frozenset(RENAMED_INPUTS.get(i, i) for i in inputs)
+
+
+# --- config values: type checks shared by make_config and the configs' __post_init__ ------------
+
+
+class _WrongType(Exception):
+    """Internal: a value does not match a declared type (``args[0]`` says what was expected)."""
+
+
+@functools.cache
+def config_field_types(config_cls: type) -> dict[str, Any]:
+    """Each field's declared type, string annotations resolved (``Any`` where one cannot be resolved)."""
+    try:
+        hints = typing.get_type_hints(config_cls)
+    except Exception:  # noqa: BLE001 - an unresolvable annotation: check what can be checked
+        hints = {}
+    return {f.name: hints.get(f.name, Any if isinstance(f.type, str) else f.type)
+            for f in dataclasses.fields(config_cls)}
+
+
+def _describe(hint: Any) -> str:
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_describe(a) for a in args)
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_describe(args[0])}"
+        return f"a list [{', '.join(_describe(a) for a in args)}]"
+    if origin is typing.Literal:
+        return "one of " + ", ".join(map(repr, args))
+    if hint is type(None):
+        return "None"
+    return getattr(hint, "__name__", str(hint))
+
+
+def _coerce(value: Any, hint: Any) -> Any:
+    """``value`` as ``hint`` (lists become tuples, ints floats for a float field); _WrongType if it is not one."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is Any or isinstance(hint, typing.TypeVar):
+        return value
+    if origin in (typing.Union, types.UnionType):
+        for a in args:
+            try:
+                return _coerce(value, a)
+            except _WrongType:
+                pass
+        raise _WrongType(_describe(hint))
+    if hint is type(None):
+        if value is None:
+            return None
+        raise _WrongType("None")
+    if hint is bool:
+        if isinstance(value, bool | np.bool_):
+            return bool(value)
+        raise _WrongType("bool (true or false)")
+    if hint is int:  # a bool is not a number of iterations, nor is 2.5 or 2.0
+        if isinstance(value, numbers.Integral) and not isinstance(value, bool | np.bool_):
+            return int(value)
+        raise _WrongType("int")
+    if hint is float:  # an int is fine for a float field
+        if isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_):
+            if not math.isfinite(value):
+                raise _WrongType("a finite float")
+            return float(value)
+        raise _WrongType("float")
+    if origin is tuple or hint is tuple:  # JSON and TOML give lists where the dataclass holds tuples
+        if not isinstance(value, list | tuple):
+            raise _WrongType(_describe(hint))
+        if not args:
+            return tuple(value)
+        item_hints = [args[0]] * len(value) if len(args) == 2 and args[1] is Ellipsis else list(args)
+        if len(item_hints) != len(value):
+            raise _WrongType(_describe(hint))
+        try:
+            return tuple(_coerce(v, h) for v, h in zip(value, item_hints))
+        except _WrongType:
+            raise _WrongType(_describe(hint)) from None
+    if origin is typing.Literal:
+        if value in args:
+            return value
+        raise _WrongType(_describe(hint))
+    check = origin if isinstance(origin, type) else hint
+    if isinstance(check, type) and not isinstance(value, check):
+        raise _WrongType(_describe(hint))
+    return value
+
+
+def check_config_value(method: str, config_cls: type, field: str, value: Any) -> Any:
+    """``value`` checked against the declared type of ``config_cls.field`` (and normalised: JSON/TOML lists
+    become tuples, ints become floats for a float field).
+
+    Raises:
+        ConfigError: naming the method, the field, the value and the type expected.
+    """
+    hint = config_field_types(config_cls).get(field, Any)
+    try:
+        return _coerce(value, hint)
+    except _WrongType as e:
+        default = next((f.default for f in dataclasses.fields(config_cls) if f.name == field), dataclasses.MISSING)
+        shown = "" if default is dataclasses.MISSING else f" (default: {json.dumps(default, default=str)})"
+        raise ConfigError(f"{method} config field {field!r} must be {e.args[0]}, got {value!r} "
+                          f"({type(value).__name__}){shown}") from None
+
+
+def check_config_types(config: Any, method: str) -> None:
+    """Check (and normalise) every field of a config dataclass against its declared type.
+
+    Call it first in a config's ``__post_init__``, so that a wrong type is a ``ConfigError`` naming the
+    field before any range check compares it (``"abc" < 0`` would be a TypeError).
+    """
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        checked = check_config_value(method, type(config), f.name, value)
+        if checked is not value:
+            object.__setattr__(config, f.name, checked)  # frozen dataclass: normalise in place, once
+
+
 class RewardLearner(ABC):
     """Fits a RewardModel from demos. Subclasses set the class attributes and implement ``_fit``."""
 
     name: ClassVar[str]
     consumes: ClassVar[frozenset[str]]
-    """Which demo inputs the method reads: a subset of ``frames``, ``boxes``, ``state``."""
+    """Which demo inputs the method reads: a subset of ``frames``, ``boxes``, ``states`` (``INPUTS``)."""
     config_cls: ClassVar[type]
     """A dataclass whose defaults are the paper's values."""
     presets: ClassVar[Mapping[str, Preset]] = {"paper": PAPER}
@@ -178,20 +319,40 @@ class RewardLearner(ABC):
     stale model is reused. Part of every ``FitSpec`` key (``irlbench.methods.fitting``)."""
     model_cls: ClassVar[type[RewardModel]]
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "consumes" in cls.__dict__:  # the old spelling "state" still works, with a DeprecationWarning
+            # stacklevel 4: past __init_subclass__ and ABCMeta.__new__, to the class statement
+            cls.consumes = canonical_inputs(cls.consumes, f"{cls.__module__}.{cls.__qualname__}.consumes",
+                                            stacklevel=4)
+
     @classmethod
     def make_config(cls, overrides: Mapping[str, Any] | None = None, base: Any = None) -> Any:
-        """The config with ``overrides`` applied; an unknown field is an error naming the valid ones."""
-        base = base if base is not None else cls.config_cls()
+        """The config with ``overrides`` applied (from ``--set``, a protocol's tables, a saved model.json).
+
+        Every value is checked against its field's declared type here, and its range by the config's
+        ``__post_init__``, so a bad value fails when a protocol is expanded or a command starts, not in a fit.
+
+        Raises:
+            ConfigError: an unknown field (listing the real ones), a value of the wrong type (naming the
+                field, the value and the type expected), or a value the config's own checks refuse.
+        """
+        name = getattr(cls, "name", cls.__name__)
         overrides = dict(overrides or {})
         fields = {f.name: f for f in dataclasses.fields(cls.config_cls)}
         unknown = sorted(set(overrides) - set(fields))
         if unknown:
-            raise ConfigError(f"{cls.name} config has no field {', '.join(map(repr, unknown))}; "
+            raise ConfigError(f"{name} config has no field {', '.join(map(repr, unknown))}; "
                               f"fields: {', '.join(sorted(fields))}")
-        for k, v in overrides.items():  # JSON gives lists where the dataclass holds tuples
-            if isinstance(v, list) and isinstance(getattr(base, k), tuple):
-                overrides[k] = tuple(v)
-        return dataclasses.replace(base, **overrides)
+        checked = {k: check_config_value(name, cls.config_cls, k, v) for k, v in overrides.items()}
+        try:
+            base = base if base is not None else cls.config_cls()
+            return dataclasses.replace(base, **checked)
+        except ConfigError:
+            raise
+        except (TypeError, ValueError, AttributeError) as e:  # a plugin's own checks, less careful than ours
+            raise ConfigError(f"{name} config refuses {checked} ({type(e).__name__}: {e}); "
+                              f"check the values against {cls.config_cls.__name__}'s fields") from e
 
     @classmethod
     def preset(cls, name: str) -> Preset:

@@ -42,7 +42,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from irlbench.methods.base import PAPER, LogFn, ObsBatch, Preset, RewardLearner
+from irlbench.methods.base import PAPER, LogFn, ObsBatch, Preset, RewardLearner, check_config_types
 from irlbench.methods.nets.goal_reward import EmbeddingRewardModel
 from irlbench.methods.nets.optim import adam_step
 from irlbench.methods.nets.samplers import SAMPLERS, make_sampler, sample_videos
@@ -92,6 +92,7 @@ class GraphIRLConfig:
     """Report ``fit/loss`` through the log callback every this many steps."""
 
     def __post_init__(self) -> None:
+        check_config_types(self, "graphirl")  # types first: a range check must never see "abc"
         if self.loss not in LOSS_TYPES:
             raise ConfigError(f"unknown graphirl loss {self.loss!r}; known: {', '.join(LOSS_TYPES)}")
         if self.similarity not in SIMILARITIES:

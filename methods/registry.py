@@ -9,18 +9,24 @@ Entry points are read once, at the first lookup. A package installed into an alr
 process (a notebook, a test) becomes visible after ``rescan_plugins()``; ``registered(name, value)``
 registers a learner for the duration of a ``with`` block (e.g. to run the conformance kit on a
 method before it has its registry line). See ``methods/README.md``.
+
+A plugin is imported when it is first looked up (``get_learner``), never when the names are listed: a
+plugin that fails to import is a ``PluginError`` naming it, its entry point and the import error, and every
+other method keeps working. A plugin that takes a built-in's name is ignored with a ``PluginWarning``
+(the built-in wins), as is a second plugin of a name already taken by another one (the first wins).
 """
 
 from __future__ import annotations
 
 import importlib
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 
 from irlbench.methods.base import RewardLearner, RewardModel, read_model_json
-from irlbench.tasks.errors import CorruptFileError
+from irlbench.tasks.errors import CorruptFileError, IrlbenchError
 from irlbench.tasks.registry import Registry
 
 ENTRY_POINT_GROUP = "irlbench.methods"
@@ -37,6 +43,21 @@ BUILTINS = tuple(registry.names())
 
 _plugins_loaded = False
 _plugin_names: set[str] = set()
+_plugin_entry_points: dict[str, EntryPoint] = {}
+
+
+class PluginError(IrlbenchError):
+    """An ``irlbench.methods`` entry point that cannot be loaded (its package fails to import, or it names
+    something that is not a RewardLearner)."""
+
+
+class PluginWarning(UserWarning):
+    """An ``irlbench.methods`` entry point that is ignored: its name is a built-in's or another plugin's."""
+
+
+def _source(ep: EntryPoint) -> str:
+    dist = getattr(ep, "dist", None)
+    return f"package {dist.name} {dist.version}" if dist is not None else "an installed package"
 
 
 def _load_plugins() -> None:
@@ -44,10 +65,25 @@ def _load_plugins() -> None:
     if _plugins_loaded:
         return
     _plugins_loaded = True
+    seen: dict[str, EntryPoint] = {}
     for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in BUILTINS:
+            warnings.warn(f"ignoring the irlbench.methods entry point {ep.name} = {ep.value!r} ({_source(ep)}): "
+                          f"{ep.name!r} is a built-in method, and the built-in wins; rename the entry point (and "
+                          "the learner's name and its model's method) in that package's pyproject.toml",
+                          PluginWarning, stacklevel=3)
+            continue
+        if ep.name in seen and seen[ep.name].value != ep.value:
+            warnings.warn(f"ignoring the irlbench.methods entry point {ep.name} = {ep.value!r} ({_source(ep)}): "
+                          f"{ep.name!r} is already the plugin {seen[ep.name].value!r} "
+                          f"({_source(seen[ep.name])}), which wins; rename one of them, or uninstall one",
+                          PluginWarning, stacklevel=3)
+            continue
+        seen[ep.name] = ep
         if ep.name not in registry:
             registry.register(ep.name, ep.value)
             _plugin_names.add(ep.name)
+            _plugin_entry_points[ep.name] = ep
 
 
 def rescan_plugins() -> list[str]:
@@ -62,6 +98,7 @@ def rescan_plugins() -> list[str]:
     for name in sorted(_plugin_names - current):  # only plugin names are dropped, never built-ins
         registry.remove(name)
         _plugin_names.discard(name)
+        _plugin_entry_points.pop(name, None)
     _plugins_loaded = False
     _load_plugins()
     return sorted(_plugin_names)
@@ -76,14 +113,45 @@ def registered(name: str, value: type[RewardLearner] | str) -> Iterator[None]:
 
 
 def names() -> list[str]:
+    """Every registered method: the built-ins and the plugins, imported or not (nothing is imported here)."""
     _load_plugins()
     return registry.names()
 
 
-def get_learner(name: str) -> RewardLearner:
-    """A learner instance by name; an unknown name lists the known ones."""
+def plugin_names() -> list[str]:
+    """The methods that come from ``irlbench.methods`` entry points."""
     _load_plugins()
-    return registry.get(name)()
+    return sorted(_plugin_names)
+
+
+def get_learner(name: str) -> RewardLearner:
+    """A learner instance by name; an unknown name lists the known ones.
+
+    Raises:
+        UnknownNameError: no method of that name.
+        PluginError: the name is a plugin whose package fails to import or whose entry point is not a
+            RewardLearner; the message names the plugin, its entry point and the error.
+    """
+    _load_plugins()
+    if name not in _plugin_names:
+        return registry.get(name)()
+    value = registry.entry(name)
+    ep = _plugin_entry_points.get(name)
+    shown = ep.value if ep is not None else value
+    where = f"method plugin {name!r} (entry point {name} = {shown!r}" + (f", {_source(ep)})" if ep else ")")
+    try:
+        cls = registry.get(name)
+    except Exception as e:  # noqa: BLE001 - whatever the plugin's import raises, name the plugin
+        raise PluginError(f"{where} cannot be imported: {type(e).__name__}: {e}; fix or reinstall that package, "
+                          "or uninstall it (the other methods are unaffected)") from e
+    if not (isinstance(cls, type) and issubclass(cls, RewardLearner)):
+        registry.register(name, value, replace=True)  # left unimported: the next lookup reports it again
+        raise PluginError(f"{where} gives {cls!r}, which is not a RewardLearner subclass; point the entry point "
+                          "at the learner class")
+    try:
+        return cls()
+    except Exception as e:  # noqa: BLE001 - e.g. an abstract method left unimplemented
+        raise PluginError(f"{where}: {cls.__name__}() fails: {type(e).__name__}: {e}") from e
 
 
 def load_model(folder: Path, method: str | None = None) -> RewardModel:

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from irlbench.methods.base import LogFn, ObsBatch, RewardLearner, RewardModel
+from irlbench.methods.base import LogFn, ObsBatch, RewardLearner, RewardModel, check_config_types
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ConfigError, ShapeError
 
@@ -53,7 +53,9 @@ class TemplateConfig:
     """Report ``fit/loss`` through the log callback every this many steps."""
 
     def __post_init__(self) -> None:
-        # Validate here, so a bad protocol file fails when it is loaded, not an hour into a run.
+        # Validate here, so a bad protocol file fails when it is loaded, not an hour into a run:
+        # types first (make_config checks them too; this covers TemplateConfig(...) built directly), then ranges.
+        check_config_types(self, "template")
         for name in ("hidden_size", "batch_size", "log_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"template {name} must be >= 1, got {getattr(self, name)}")
@@ -124,7 +126,7 @@ class TemplateLearner(RewardLearner):
     """Fits a TemplateModel: regress each demo frame's progress t / (T − 1) from its state."""
 
     name = "template"
-    consumes = frozenset({"state"})  # any of "frames", "boxes", "state": protocols check the task provides them
+    consumes = frozenset({"states"})  # any of "frames", "boxes", "states": protocols check the task provides them
     config_cls = TemplateConfig
     model_cls = TemplateModel
 

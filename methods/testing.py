@@ -1,15 +1,19 @@
 """The conformance kit: checks every reward-learning method must pass, whoever wrote it.
 
-Use it in a method's tests (built-in or in an outside package)::
+Use it in a method's tests (built-in or in an outside package; nothing of irlbench's own ``tests/`` is needed)::
 
-    from irlbench.methods.testing import check_learner
+    from irlbench.methods.testing import check_learner, tiny_demos
 
-    def test_my_method_conforms(tiny_demos):
-        check_learner("my_method", tiny_demos, {"iterations": 3})
+    def test_my_method_conforms():
+        check_learner("my_method", tiny_demos("frames"), {"iterations": 3})
+
+``tiny_demos(kind, n, seed)`` builds small synthetic demos from the public ``Trajectory`` / ``DemoSet`` API,
+without a simulator: a point reaching a goal, with object boxes, states, env rewards and (``kind="frames"``)
+16-px frames on which progress is visible.
 
 ``check_learner`` fits the learner on a tiny DemoSet and asserts the contract of ``irlbench.methods.base``:
 
-1. the learner declares ``name``, ``consumes`` (a subset of ``frames``, ``boxes``, ``state``), a frozen
+1. the learner declares ``name``, ``consumes`` (a subset of ``frames``, ``boxes``, ``states``), a frozen
    dataclass ``config_cls`` whose defaults build, and a ``model_cls`` whose ``method`` is its name;
 2. ``fit`` returns that model class, and the model's ``meta`` is JSON-able;
 3. ``rewards(batch)`` is (B,) float32 and finite, ``embed(batch)`` (B, E) float32 and finite, and
@@ -40,12 +44,98 @@ import torch
 
 from irlbench.methods.base import INPUTS, ObsBatch, RewardLearner, RewardModel
 from irlbench.methods.registry import get_learner, load_model, names, registered
-from irlbench.tasks.demos import DemoSet
-from irlbench.tasks.errors import CorruptFileError, ShapeError
+from irlbench.tasks.demos import DemoSet, Trajectory
+from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError
 
 
 class ConformanceError(AssertionError):
     """A method broke the contract; the message names the method and the check."""
+
+
+# --- tiny synthetic demos (no simulator) ---------------------------------------------------------
+
+TINY_KINDS = ("frames", "boxes", "states")
+"""What ``tiny_demos`` can make: demos with frames (and boxes, states), boxes (and states), or states only."""
+EFFECTOR_HALF = 0.04
+GOAL_HALF = 0.08
+FRAME_SIZE = 16
+
+
+def square_boxes(centres: np.ndarray, half: float) -> np.ndarray:
+    """(..., 2) centres → (..., 4) boxes (x1, y1, x2, y2)."""
+    return np.concatenate([centres - half, centres + half], axis=-1)
+
+
+def reach_trajectory(seed: int) -> Trajectory:
+    """One synthetic reach episode, without frames; the same seed gives the same episode.
+
+    Two objects in a fixed order, [effector, goal]: the effector's box moves along a noisy straight path
+    from a random start to the static goal box over 40–120 steps; states are (effector xy, goal xy); the env
+    reward of each step is minus the effector-to-goal distance after it.
+    """
+    rng = np.random.default_rng(seed)
+    length = int(rng.integers(40, 121))
+    goal = rng.uniform(0.2, 0.8, size=2)
+    start = rng.uniform(0.1, 0.9, size=2)
+    while np.linalg.norm(start - goal) < 0.3:
+        start = rng.uniform(0.1, 0.9, size=2)
+    s = np.linspace(0.0, 1.0, length)[:, None]
+    wobble = rng.normal(0.0, 0.015, size=(length, 2)) * np.sin(np.pi * s)  # zero at both ends
+    path = start + (goal - start) * s + wobble  # (T, 2)
+    boxes = np.stack([square_boxes(path, EFFECTOR_HALF),
+                      np.broadcast_to(square_boxes(goal, GOAL_HALF), (length, 4))], axis=1).astype(np.float32)
+    dist = np.linalg.norm(path - goal, axis=-1)
+    return Trajectory(
+        frames=np.zeros((length, 0, 8, 8, 3), np.uint8),
+        boxes=boxes,
+        states=np.concatenate([path, np.broadcast_to(goal, (length, 2))], axis=1).astype(np.float32),
+        actions=np.diff(path, axis=0).astype(np.float32),
+        env_rewards=(-dist[1:]).astype(np.float32),
+        scores=np.clip(1.0 - dist / dist[0], 0.0, 1.0).astype(np.float32),
+        success=True, spec="synthetic/reach", demonstrator="scripted", seed=seed)
+
+
+def draw_progress(boxes: np.ndarray, seed: int, size: int = FRAME_SIZE) -> np.ndarray:
+    """(T, 2, 4) boxes [effector, goal] → (T, 1, size, size, 3) uint8 frames that show progress.
+
+    A red bar grows from the left edge with the effector's progress 1 − d_t / d_0 toward the goal,
+    in a band of rows and on a background grey drawn per episode: easy enough for a 16-px CNN to
+    learn in a few hundred steps, so tests check the pipeline rather than the data.
+    """
+    rng = np.random.default_rng(seed)
+    centres = (boxes[..., :2] + boxes[..., 2:]) / 2
+    dist = np.linalg.norm(centres[:, 0] - centres[:, 1], axis=-1)
+    progress = np.clip(1.0 - dist / dist[0], 0.0, 1.0)
+    frames = np.full((len(boxes), 1, size, size, 3), int(rng.integers(20, 120)), np.uint8)
+    top = int(rng.integers(0, size - 4))
+    for t, p in enumerate(progress):
+        frames[t, 0, top:top + 4, : int(round(p * size))] = (230, 30, 30)
+    return frames
+
+
+def tiny_demos(kind: str = "frames", n: int = 6, seed: int = 0, *, image_size: int = FRAME_SIZE) -> DemoSet:
+    """``n`` synthetic reach episodes (``reach_trajectory``, seeds ``seed`` … ``seed + n − 1``), for tests.
+
+    Args:
+        kind: ``frames`` — one ``image_size``-px view drawing the progress, plus boxes and states (any
+            method can fit on these); ``boxes`` — 2 object boxes and states, no frames; ``states`` — states
+            only (no views, no objects), like a state-only task.
+        n: episodes; seed: the first episode's seed (the same arguments give the same demos).
+        image_size: side of the frames (``kind="frames"``).
+    """
+    if kind not in TINY_KINDS:
+        raise ConfigError(f"tiny_demos kind must be one of {', '.join(TINY_KINDS)}, got {kind!r}")
+    if n < 1:
+        raise ConfigError(f"tiny_demos needs n >= 1, got {n}")
+    trajs = []
+    for i in range(n):
+        t = reach_trajectory(seed + i)
+        if kind == "frames":
+            t = dataclasses.replace(t, frames=draw_progress(t.boxes, seed + i, image_size))
+        elif kind == "states":
+            t = dataclasses.replace(t, boxes=np.zeros((len(t), 0, 4), np.float32))
+        trajs.append(t)
+    return DemoSet(trajs)
 
 
 def observation_batch(demos: DemoSet, max_items: int = 64) -> ObsBatch:
@@ -96,7 +186,8 @@ def _check(learner: RewardLearner, name: str, name_or_learner: str | RewardLearn
     if isinstance(name_or_learner, str) and learner.name != name_or_learner:
         fail("registered under its name", f"registered as {name_or_learner!r}, but learner.name is {learner.name!r}")
     if not set(learner.consumes) <= set(INPUTS):
-        fail("consumes known inputs", f"consumes {sorted(learner.consumes)}; known inputs: {', '.join(INPUTS)}")
+        fail("consumes known inputs", f"consumes {sorted(learner.consumes)}; known inputs: {', '.join(INPUTS)} "
+             "(the ObsBatch fields)")
     cls = learner.config_cls
     if not (dataclasses.is_dataclass(cls) and cls.__dataclass_params__.frozen):  # type: ignore[attr-defined]
         fail("config is a frozen dataclass", f"{cls!r} is not one (use @dataclass(frozen=True))")
@@ -188,19 +279,18 @@ def _check(learner: RewardLearner, name: str, name_or_learner: str | RewardLearn
             fail("another method's checkpoint is refused", f"load_model(method={learner.name!r}) accepted a "
                  f"{doc['method']!r} checkpoint")
 
-    # 8. Missing inputs are a clear error.
+    # 8. Missing inputs are a clear error (an input's name is the ObsBatch field it arrives in).
     for field in sorted(learner.consumes):
-        name_of_field = "states" if field == "state" else field
-        empty = dataclasses.replace(batch, **{name_of_field: None})
+        empty = dataclasses.replace(batch, **{field: None})
         try:
             model.rewards(empty)
         except ShapeError:
             pass
         except Exception as err:  # noqa: BLE001
             fail("a batch without a consumed input is refused",
-                 f"without '{name_of_field}' rewards() raised {type(err).__name__}: {err}, not a ShapeError")
+                 f"without '{field}' rewards() raised {type(err).__name__}: {err}, not a ShapeError")
         else:
-            fail("a batch without a consumed input is refused", f"rewards() accepted a batch without '{name_of_field}'")
+            fail("a batch without a consumed input is refused", f"rewards() accepted a batch without '{field}'")
     return model
 
 

@@ -146,10 +146,11 @@ class Protocol:
                 except ConfigError as e:
                     raise ConfigError(f"{self.path}: method_config.{method} / profiles.{profile}.fit.{method}: "
                                       f"{e}") from e
-                missing = set(learner.consumes) - set(task.inputs)
+                missing = set(learner.consumes) - set(task.inputs)  # both spell inputs as ObsBatch fields
                 if missing:
                     raise ConfigError(f"{self.path}: method {method!r} consumes {sorted(missing)}, "
-                                      f"which task {task_name} does not provide")
+                                      f"which task {task_name} does not provide (it provides: "
+                                      f"{', '.join(sorted(task.inputs)) or 'nothing'})")
                 if "frames" in learner.consumes and not self.demo_views:
                     raise ConfigError(f"{self.path}: method {method!r} learns from frames; set demos.views")
                 selections: list[DemoSelection | None] = [None]

@@ -26,9 +26,9 @@ import numpy as np
 from irlbench.protocols.spec import RunResult, content_hash
 from irlbench.tasks.errors import ConfigError, CorruptFileError
 
-__all__ = ["MEASURE_CODE", "MeasureRecord", "MeasureSpec", "ProtocolRecord", "RunResult", "iter_measurements",
-           "iter_results", "jsonable", "measurement_path", "protocol_name", "read_protocol_record",
-           "results_folder", "utc_now", "write_json"]
+__all__ = ["MEASURE_CODE", "MeasureRecord", "MeasureSpec", "ProtocolRecord", "RunResult", "check_output_folder",
+           "check_records", "iter_measurements", "iter_results", "jsonable", "measurement_path", "protocol_name",
+           "read_protocol_record", "results_folder", "utc_now", "write_json"]
 
 MEASURE_CODE = {"zero_action": 1, "offline": 1, "episodes": 1, "reward_check": 1}
 """Measurement kinds and their code versions: bump one when a change alters what that kind measures (its
@@ -61,6 +61,59 @@ def utc_now() -> str:
 
 def results_folder(out: Path, protocol: str, profile: str) -> Path:
     return Path(out) / protocol / profile
+
+
+def check_output_folder(path: Path, what: str = "results", flag: str = "--out") -> Path:
+    """``path`` as a folder this process can write into, created if missing; checked before any work is done.
+
+    A probe file is written and removed. Returns the path.
+
+    Raises:
+        ConfigError: ``path`` is a file, cannot be created or is not writable; the message names it and ``flag``.
+    """
+    path = Path(path)
+    fix = f"pass {flag} a writable folder"
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"cannot write {what} into {path}: it is a file, not a folder; {fix}")
+    probe = path / f".irlbench-write-probe.{os.getpid()}"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise ConfigError(f"cannot write {what} into {path}: {e.strerror or e}; {fix}") from e
+    return path
+
+
+def check_records(folder: Path) -> None:
+    """Read every record of a results folder (``protocol.json``, ``runs/``, ``measurements/``) before resuming.
+
+    A finished run or measurement is skipped because its record exists, so an unreadable one would be taken
+    for done and fail only in the report; this refuses it first, and changes nothing.
+
+    Raises:
+        CorruptFileError: a record cannot be read; the message names the file and what to do.
+    """
+    folder = Path(folder)
+    meta = folder / "protocol.json"
+    if meta.exists():
+        try:
+            doc = json.loads(meta.read_text())
+        except (OSError, ValueError) as e:
+            doc, why = None, str(e)
+        else:
+            why = f"a JSON {type(doc).__name__}, not an object"
+        if not isinstance(doc, dict):
+            raise CorruptFileError(f"protocol record {meta} is unreadable ({why}); delete it (the runner writes it "
+                                   "again; finished runs are kept) or use another --out. Nothing was changed.")
+    for path in sorted((folder / "runs").glob("*.json")):
+        try:
+            RunResult.load(path)
+        except (AttributeError, KeyError, ValueError) as e:  # JSON, but not a run record
+            raise CorruptFileError(f"result file {path} is not a run record ({type(e).__name__}: {e}); delete it "
+                                   "and rerun the protocol (finished runs are skipped)") from e
+    for path in sorted((folder / "measurements").glob("*/*.json")):
+        MeasureRecord.load(path)
 
 
 def iter_results(out: Path, protocol: str, profile: str) -> Iterator[RunResult]:

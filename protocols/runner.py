@@ -133,21 +133,41 @@ class SerialExecutor(Executor):
 
 
 class RayExecutor(Executor):
-    """Ray tasks with ``num_cpus=1``. Starts Ray once with the machine's cores, or joins ``address``."""
+    """Ray tasks with ``num_cpus=1``. Starts its own local Ray with the machine's cores, or joins ``address``
+    (else ``$RAY_ADDRESS``): ``host:port`` (the head's GCS port, from a cluster node) or ``ray://host:10001``
+    (Ray Client, from anywhere that reaches the head)."""
 
     def __init__(self, address: str | None = None, num_cpus: int | None = None, setup_hook: str | None = None):
         """``setup_hook``: ``"module.function"`` every worker runs first (e.g. to register an outside task)."""
+        import signal
+        import threading
+
         import ray
 
         self._ray = ray
-        address = address or os.environ.get("RAY_ADDRESS")
+        address = address or os.environ.get("RAY_ADDRESS") or None
         runtime_env = {"worker_process_setup_hook": setup_hook} if setup_hook else None
         if not ray.is_initialized():
-            if address:
-                ray.init(address=address, include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
+            main_thread = threading.current_thread() is threading.main_thread()
+            sigterm = signal.getsignal(signal.SIGTERM) if main_thread else None
+            if address and address not in ("local", "auto"):
+                _check_address(address)
+                try:
+                    ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                             runtime_env=runtime_env)
+                except (ConnectionError, RuntimeError, ValueError, TimeoutError) as e:
+                    ray.shutdown()  # a failed Ray Client connect leaves client mode on: a later local Ray fails
+                    raise ConfigError(f"could not join the Ray cluster at {address}: {type(e).__name__}: "
+                                      f"{str(e).strip().splitlines()[0] if str(e).strip() else ''} (check that "
+                                      "this machine's Ray and Python versions match the cluster's)") from None
+            elif address == "auto":  # asked for by name: the cluster `ray start` left on this machine
+                ray.init(address="auto", include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
             else:
-                ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, log_to_driver=False,
-                         runtime_env=runtime_env)
+                # "local": a new Ray of our own, never a cluster someone else started here or a dead one's address file
+                ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
+                         log_to_driver=False, runtime_env=runtime_env)
+            if callable(sigterm):  # ray.init replaces SIGTERM's handler with sys.exit: keep the caller's clean stop
+                signal.signal(signal.SIGTERM, sigterm)
         self.parallelism = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._remote = ray.remote(num_cpus=1, max_retries=0)(_worker)
 
@@ -161,7 +181,11 @@ class RayExecutor(Executor):
                     item = pending.pop(ref)
                     try:
                         yield item, ray.get(ref), None
-                    except Exception as e:  # noqa: BLE001 - RayTaskError wraps the worker's error
+                    except ray.exceptions.RayTaskError as e:  # the worker's own error, wrapped
+                        yield item, None, _describe(e)
+                    except _lost_worker_errors() as e:
+                        yield item, None, _describe_lost(e)
+                    except Exception as e:  # noqa: BLE001 - one failed run must not lose the others
                         yield item, None, _describe(e)
         finally:
             for ref in pending:  # interrupted: do not leave orphan work running
@@ -170,6 +194,55 @@ class RayExecutor(Executor):
     def close(self) -> None:
         if self._ray.is_initialized():
             self._ray.shutdown()
+
+
+ADDRESS_TIMEOUT_S = 10.0
+"""How long a Ray address may take to accept a TCP connection before the run fails (ray.init waits minutes)."""
+
+
+def _check_address(address: str, timeout_s: float = ADDRESS_TIMEOUT_S) -> None:
+    """A clear error, within ``timeout_s``, for an address Ray could not use: malformed, Ray Client without its
+    package, or nothing listening there."""
+    client = address.startswith("ray://")
+    if "://" in address and not client:
+        raise ConfigError(f"Ray address {address!r} has an unknown scheme; give host:port (the head's GCS port, "
+                          "e.g. head:6379) or ray://host:10001 (Ray Client)")
+    if client:
+        try:
+            import grpc  # noqa: F401 - Ray Client's transport, the only package the ray[client] extra adds
+        except ImportError:
+            raise ConfigError(f"--address {address} uses Ray Client, which needs its package: "
+                              "pip install 'ray[client]' (or give the head's GCS address host:6379 when running "
+                              "on a cluster node)") from None
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit():
+        raise ConfigError(f"Ray address {address!r} is not host:port; give the head's GCS address (e.g. "
+                          "head:6379) or ray://host:10001 (Ray Client)")
+    import socket
+
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        raise ConfigError(f"no Ray cluster answers at {address} (TCP connect to {host}:{port}: {e or 'timed out'}; "
+                          f"gave up after at most {timeout_s:.0f} s). Check that the head is running there (`ray "
+                          "status` on it) and its port is reachable from here, or leave out --address and "
+                          "RAY_ADDRESS to run on a local Ray") from None
+
+
+def _lost_worker_errors() -> tuple[type[BaseException], ...]:
+    """Ray's errors for a task whose worker process or node went away (not an error of the task's own code)."""
+    from ray import exceptions as rx
+
+    return (rx.WorkerCrashedError, rx.OutOfMemoryError, rx.NodeDiedError, rx.LocalRayletDiedError,
+            rx.ObjectLostError)
+
+
+def _describe_lost(e: BaseException) -> str:
+    """A task whose worker died: say so, and that a rerun retries it (the traceback is Ray's, not the run's)."""
+    cause = "out of memory" if type(e).__name__ == "OutOfMemoryError" else "killed, out of memory, or its node lost"
+    return (f"the Ray worker running it died ({type(e).__name__}: {cause}); rerun the same command to retry it: "
+            "finished runs are kept")
 
 
 def _describe(e: BaseException) -> str:
@@ -342,8 +415,11 @@ def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | 
     ``executor``: an Executor, or a function that starts one (called only if there is work; the caller closes
     what it returns); None starts a local Ray when there is work, and closes it.
     """
+    from irlbench.protocols.records import check_output_folder, check_records
+
     t0 = time.perf_counter()
-    out = Path(out)
+    out = check_output_folder(Path(out))  # before any stage: no demo is rendered for results that cannot be kept
+    check_records(results_folder(out, proto.name, profile))  # a resumed folder's records must read back
     cache = out / "cache"
     grid = proto.expand(profile)
     runs = select_runs(grid, tasks, methods, seeds)

@@ -179,8 +179,10 @@ class RunResult:
     def load(cls, path: Path) -> RunResult:
         try:
             d = json.loads(Path(path).read_text())
+            if not isinstance(d, dict):
+                raise TypeError(f"it holds a JSON {type(d).__name__}, not a run record")
             d.pop("final", None)
             return cls(**d)
-        except (OSError, json.JSONDecodeError, TypeError) as e:
+        except (OSError, ValueError, TypeError) as e:  # ValueError: JSON and Unicode decoding errors
             raise CorruptFileError(f"result file {path} is unreadable ({e}); delete it and rerun the protocol "
                                    "(finished runs are skipped)") from e

@@ -35,7 +35,7 @@ from typing import Any
 
 from irlbench.protocols.records import MeasureRecord, jsonable, measurement_path
 from irlbench.reports.figures import reward_curve_figure
-from irlbench.tasks.errors import ConfigError, UnknownNameError
+from irlbench.tasks.errors import ConfigError, CorruptFileError, UnknownNameError
 
 VISION = ("xirl", "tcn", "lifs")
 """The vision methods: at smoke and small they run their ``cpu`` preset (small CNN, lr 3e-4, no weight decay)."""
@@ -156,6 +156,17 @@ def reward_check(methods: Sequence[str], task: str, profile: str | CheckProfile 
     if unknown:
         raise ConfigError(f"--model for {', '.join(unknown)}, which is not among the checked methods "
                           f"{', '.join(methods)}")
+    if saved:
+        from irlbench.methods.base import read_model_json
+
+        for m, path in saved.items():  # a folder published under the wrong name is refused before any work
+            if not path.is_dir():
+                raise ConfigError(f"--model {m}={path}: {'not a folder' if path.exists() else 'no such folder'}; "
+                                  "give the folder of a saved model (model.json, weights.pt)")
+            found = read_model_json(path)["method"]
+            if found != m:
+                raise CorruptFileError(f"--model {m}={path} holds a {found!r} model, not {m!r}; give a folder "
+                                       f"saved by {m!r} (or check it as --model {found}={path})")
     fitted = [m for m in methods if m not in saved]
     executor = executor or SerialExecutor()
 

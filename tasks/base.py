@@ -86,7 +86,7 @@ class Task(ABC):
     """Camera names; boxes are in the first one's image coordinates."""
     objects: ClassVar[tuple[str, ...]]
     """The object order of ``boxes``."""
-    inputs: ClassVar[frozenset[str]] = frozenset({"frames", "boxes", "state"})
+    inputs: ClassVar[frozenset[str]] = frozenset({"frames", "boxes", "states"})
     """What reward learners can consume from this task's demos."""
     full_demo_count: ClassVar[int]
     """The size of the paper's full demo set."""

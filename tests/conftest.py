@@ -15,6 +15,10 @@ from tests.toy_task import register  # noqa: E402
 torch.set_num_threads(1)
 register()
 
+collect_ignore = ["fixtures"]
+"""Test data, not tests: the example plugin's own tests/ need the plugin installed, and are run from a copy
+outside this repository by tests/methods/test_plugin.py."""
+
 
 @pytest.fixture
 def rng() -> np.random.Generator:

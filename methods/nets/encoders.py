@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from irlbench.methods.base import ObsBatch, Preset
+from irlbench.methods.base import ObsBatch, Preset, check_config_types
 from irlbench.methods.nets.frames import (
     AUGMENTATIONS,
     apply_augmentation,
@@ -387,6 +387,7 @@ class VisionConfig:
     """Report ``fit/loss`` through the log callback every this many steps."""
 
     def __post_init__(self) -> None:
+        check_config_types(self, self.method)  # types first (every field, the subclass's too), then ranges
         check_vision_config(self, self.method)
 
 

@@ -368,7 +368,7 @@ class SweepToTopTask(Task):
     demonstrators = ("scripted", "sac")
     views = VIEWS
     objects = OBJECTS
-    inputs = frozenset({"frames", "boxes", "state"})
+    inputs = frozenset({"frames", "boxes", "states"})
     full_demo_count = 1000
     episode_steps = 100
     """The horizon of gripper, short and medium stick; the long stick's is 50 (see :meth:`horizon`)."""

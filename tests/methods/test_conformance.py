@@ -1,8 +1,8 @@
 """The conformance kit (``irlbench.methods.testing.check_learner``) over every built-in method, and the template.
 
-Also the shared tiny data of the vision-method tests: ``video_demos`` (synthetic reach episodes
-with 16-px frames on which progress is visible) and ``TINY`` (per-method overrides for fits of
-well under a second).
+Also the shared tiny data of the vision-method tests: ``video_demos`` (the shipped
+``irlbench.methods.testing.tiny_demos("frames")``: synthetic reach episodes with 16-px frames on which
+progress is visible) and ``TINY`` (per-method overrides for fits of well under a second).
 """
 
 from __future__ import annotations
@@ -17,9 +17,8 @@ import pytest
 from irlbench.methods.base import ObsBatch
 from irlbench.methods.registry import BUILTINS, get_learner, names
 from irlbench.methods.template import TemplateLearner
-from irlbench.methods.testing import ConformanceError, check_learner
+from irlbench.methods.testing import ConformanceError, check_learner, tiny_demos
 from irlbench.tasks.demos import DemoSet, Trajectory
-from tests.methods.conftest import make_reach_trajectory
 
 SIZE = 16
 _VISION = {"encoder": "small_cnn", "image_size": SIZE, "learning_rate": 1e-3, "weight_decay": 0.0,
@@ -34,32 +33,10 @@ TINY: dict[str, dict] = {
 """Config overrides for a tiny fit of each built-in method (16-px frames, the small CNN, 30 steps)."""
 
 
-def draw_progress(boxes: np.ndarray, seed: int, size: int = SIZE) -> np.ndarray:
-    """(T, 2, 4) boxes [effector, goal] → (T, 1, size, size, 3) uint8 frames that show progress.
-
-    A red bar grows from the left edge with the effector's progress 1 − d_t / d_0 toward the goal,
-    in a band of rows and on a background grey drawn per episode: easy enough for a 16-px CNN to
-    learn in a few hundred steps, so the tests check the pipeline rather than the data.
-    """
-    rng = np.random.default_rng(seed)
-    centres = (boxes[..., :2] + boxes[..., 2:]) / 2
-    dist = np.linalg.norm(centres[:, 0] - centres[:, 1], axis=-1)
-    progress = np.clip(1.0 - dist / dist[0], 0.0, 1.0)
-    frames = np.full((len(boxes), 1, size, size, 3), int(rng.integers(20, 120)), np.uint8)
-    top = int(rng.integers(0, size - 4))
-    for t, p in enumerate(progress):
-        frames[t, 0, top:top + 4, : int(round(p * size))] = (230, 30, 30)
-    return frames
-
-
 @functools.cache
 def video_demos(n: int, seed: int = 0) -> DemoSet:
-    """``n`` synthetic reach episodes (``tests.methods.conftest``) with 16-px frames of their progress."""
-    trajs = []
-    for i in range(n):
-        t = make_reach_trajectory(seed + i)
-        trajs.append(dataclasses.replace(t, frames=draw_progress(t.boxes, seed + i)))
-    return DemoSet(trajs)
+    """``n`` synthetic reach episodes with 16-px frames of their progress (``tiny_demos("frames")``, shipped)."""
+    return tiny_demos("frames", n, seed, image_size=SIZE)
 
 
 def short_video_demos(lengths: list[int]) -> DemoSet:

@@ -1,0 +1,265 @@
+"""Ray as a user meets it: a cluster someone else started on the machine, a dead one's address file, addresses
+that nobody answers, Ray Client, a worker killed mid-run, and SIGTERM to the driver."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from irlbench.protocols.protocol import load_protocol
+from irlbench.protocols.runner import RayExecutor, run_protocol
+from irlbench.tasks.errors import ConfigError
+from tests.toy_task import toy_protocol
+
+from .test_protocol import write
+
+ray = pytest.importorskip("ray")
+
+ROOT = Path(__file__).resolve().parents[2]
+KILL_MARKER = "IRLBENCH_TEST_KILL_MARKER"
+# `irlbench` as a user runs it, knowing the toy task (as it would an installed outside task).
+DRIVER = ("import sys; from tests.toy_task import register; register(); from irlbench.cli import main; "
+          "sys.exit(main(sys.argv[1:]))")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _pgrep(*args: str) -> list[int]:
+    return [int(p) for p in subprocess.run(["pgrep", *args], capture_output=True, text=True).stdout.split()]
+
+
+def ray_pids(marker: str) -> list[int]:
+    """Processes whose command line names ``marker`` (a temp dir no other Ray uses), and their children (Ray's
+    workers rename themselves ``ray::IDLE``)."""
+    pids, todo = [], [p for p in _pgrep("-f", marker) if p != os.getpid()]
+    while todo:
+        pid = todo.pop()
+        if pid not in pids:
+            pids.append(pid)
+            todo += _pgrep("-P", str(pid))
+    return pids
+
+
+def kill_pids(marker: str) -> None:
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for pid in ray_pids(marker):
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+        time.sleep(0.5)
+
+
+@pytest.fixture
+def ray_tmpdir(monkeypatch) -> Iterator[Path]:
+    """A Ray temp root of this test's own (as ``RAY_TMPDIR``), short enough for Ray's socket paths (107 bytes),
+    and any Ray process left in it ended by pid."""
+    root = Path(tempfile.mkdtemp(prefix="irlray", dir="/tmp"))
+    monkeypatch.setenv("RAY_TMPDIR", str(root))
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    # Ray's workers are new processes: they find tests.toy_task through PYTHONPATH, inherited from here.
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (os.environ.get("PYTHONPATH"), str(ROOT)) if p))
+    yield root
+    if ray.is_initialized():
+        ray.shutdown()
+    kill_pids(str(root))
+    shutil.rmtree(root, ignore_errors=True)
+
+
+@pytest.fixture
+def foreign_head(ray_tmpdir) -> Iterator[dict]:
+    """A one-CPU Ray head started with `ray start`, as another user of the machine would (it writes the address
+    file a bare ray.init follows), with Ray Client on its own port."""
+    gcs, client = free_port(), free_port()
+    temp = ray_tmpdir / "ray"
+    cmd = [str(Path(sys.executable).with_name("ray")), "start", "--head", "--port", str(gcs), "--num-cpus", "1",
+           "--ray-client-server-port", str(client), "--include-dashboard=false", "--disable-usage-stats",
+           "--temp-dir", str(temp)]
+    started = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=os.environ.copy())
+    assert started.returncode == 0, started.stdout + started.stderr
+    assert (temp / "ray_current_cluster").exists()
+    yield {"gcs": f"127.0.0.1:{gcs}", "client": f"ray://127.0.0.1:{client}", "temp": temp}
+
+
+def _gcs_port() -> int:
+    return int(ray.get_runtime_context().gcs_address.rsplit(":", 1)[1])
+
+
+def test_without_an_address_irlbench_starts_its_own_ray_beside_a_cluster_someone_started(foreign_head):
+    ex = RayExecutor(num_cpus=2)  # a bare ray.init joined the head above and refused num_cpus
+    try:
+        assert ex.parallelism == 2  # ours: the head has 1 CPU
+        assert _gcs_port() != int(foreign_head["gcs"].rsplit(":", 1)[1])
+    finally:
+        ex.close()
+
+
+def test_a_dead_clusters_address_file_is_not_followed(ray_tmpdir):
+    # What a killed head leaves behind: its address file, pointing at a port nobody answers.
+    (ray_tmpdir / "ray").mkdir()
+    (ray_tmpdir / "ray" / "ray_current_cluster").write_text(f"127.0.0.1:{free_port()}")
+    ex = RayExecutor(num_cpus=1)
+    try:
+        assert ex.parallelism == 1
+    finally:
+        ex.close()
+
+
+def test_an_address_nobody_answers_fails_fast_naming_it(tmp_path):
+    address = f"127.0.0.1:{free_port()}"
+    proto = write(tmp_path, toy_protocol("toy", ["env_reward"]))
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    env.pop("RAY_ADDRESS", None)
+    t0 = time.monotonic()
+    try:
+        done = subprocess.run([sys.executable, "-c", DRIVER, "run", str(proto), "--address", address, "--out",
+                               str(tmp_path / "out")], cwd=ROOT, env=env, capture_output=True, text=True,
+                              timeout=90)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"irlbench run --address {address} (nothing listening) still waiting after 90 s")
+    assert done.returncode == 2, done.stderr
+    assert time.monotonic() - t0 < 60
+    assert f"irlbench: error: no Ray cluster answers at {address}" in done.stderr
+    assert "ray status" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_the_address_check_gives_up_within_its_timeout(monkeypatch):
+    from irlbench.protocols import runner
+
+    def never_answers(address, timeout):  # a firewalled host: the connect waits until the timeout
+        time.sleep(timeout)
+        raise TimeoutError("timed out")
+
+    monkeypatch.setattr(socket, "create_connection", never_answers)
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match=r"no Ray cluster answers at ray://head:10001 \(TCP connect to "
+                                          r"head:10001: timed out; gave up after at most 1 s\)"):
+        runner._check_address("ray://head:10001", timeout_s=1.0)
+    assert time.monotonic() - t0 < 2
+    for bad in ("head", "http://head:8265", "head:port"):
+        with pytest.raises(ConfigError, match="host:port"):
+            runner._check_address(bad)
+
+
+def test_a_ray_client_address_without_ray_client_says_what_to_install(monkeypatch):
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setitem(sys.modules, "grpc", None)  # as if the ray[client] extra were not installed
+    with pytest.raises(ConfigError, match=r"--address ray://127.0.0.1:1 uses Ray Client.*pip install 'ray\[client\]'"):
+        RayExecutor(address="ray://127.0.0.1:1")
+    assert not ray.is_initialized()
+
+
+@pytest.mark.slow
+def test_a_ray_client_address_runs_a_protocol_on_the_cluster(foreign_head, tmp_path):
+    fit = load_protocol(write(tmp_path, toy_protocol("toy", ["env_reward"]))).expand("smoke")[0].fit
+    port = int(foreign_head["client"].rsplit(":", 1)[1])
+    for _ in range(60):  # the head's Ray Client server starts a few seconds after `ray start` returns
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            break
+        except OSError:
+            time.sleep(0.5)
+    for attempt in range(3):  # a head that has just started may refuse its first client sessions
+        try:
+            ex = RayExecutor(address=foreign_head["client"])
+            break
+        except ConfigError as e:
+            if attempt == 2 or "Initialization failure from server" not in str(e):
+                raise
+            time.sleep(5)
+    try:
+        assert ex.parallelism == 1  # the head's CPUs
+        # A stage that needs no task (a setup hook does not reach Ray Client's workers; installed tasks do).
+        [(item, key, error)] = list(ex.map("fit", [fit], tmp_path / "cache"))
+    finally:
+        ex.close()
+    assert error is None and key == fit.key
+
+
+def die_in_a_run_once() -> None:
+    """Worker setup hook: the toy task, and the first RL run to start SIGKILLs its own worker (``kill -9``)."""
+    from irlbench.protocols import runner
+    from tests.toy_task import register
+
+    register()
+    run = runner.execute_run
+
+    def dying(spec, cache, on_eval=None):
+        marker = os.environ[KILL_MARKER]
+        try:
+            os.rename(marker, marker + ".taken")  # atomic: exactly one run claims the kill
+        except FileNotFoundError:
+            return run(spec, cache, on_eval)
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    runner.execute_run = dying
+
+
+def test_a_killed_worker_fails_its_run_saying_a_rerun_retries_it(ray_tmpdir, tmp_path, monkeypatch):
+    marker = tmp_path / "kill-one-run"
+    marker.touch()
+    monkeypatch.setenv(KILL_MARKER, str(marker))
+    proto = load_protocol(write(tmp_path, toy_protocol("toy", ["env_reward"], seeds=2, total_steps=200,
+                                                       eval_every=100)))
+    ex = RayExecutor(num_cpus=2, setup_hook=f"{__name__}.die_in_a_run_once")
+    try:
+        lines: list[str] = []
+        first = run_protocol(proto, "smoke", tmp_path / "out", ex, progress=lambda p: lines.append(p.line()),
+                             measure=())
+        assert first.finished == 1 and len(first.failures) == 1, first.failures
+        what, error = first.failures[0]
+        assert what.startswith("run: env_reward on toy/reach")
+        assert error.startswith("the Ray worker running it died (WorkerCrashedError")
+        assert "rerun the same command to retry it: finished runs are kept" in error and "Traceback" not in error
+        assert any("FAILED: the Ray worker running it died" in line for line in lines)
+        again = run_protocol(proto, "smoke", tmp_path / "out", ex, measure=())  # the same command, rerun
+    finally:
+        ex.close()
+    assert again.skipped == 1 and again.finished == 1 and not again.failures
+
+
+def test_sigterm_to_a_ray_run_stops_cleanly_and_shuts_its_ray_down(ray_tmpdir, tmp_path):
+    proto = write(tmp_path, toy_protocol("toy", ["env_reward"], total_steps=20000, eval_every=10000))
+    out = tmp_path / "out"
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-c", DRIVER, "run", str(proto), "--workers", "1", "--out", str(out)],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    watchdog = threading.Timer(150, proc.kill)  # a driver that ignores SIGTERM must not hang the test run
+    watchdog.start()
+    try:
+        lines = []
+        for line in proc.stderr:  # the fit stage's progress line: the run has started on Ray
+            lines.append(line)
+            if line.startswith("[fit 1/1]"):
+                break
+        assert lines and lines[-1].startswith("[fit 1/1]"), "".join(lines)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        watchdog.cancel()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 143, (proc.returncode, stderr)
+    assert "irlbench: terminated (SIGTERM); finished runs are kept" in stderr
+    assert f"rerun: irlbench run {proto} --profile smoke --out {out} --workers 1" in stderr
+    for dump in ("Fatal Python error", "most recent call first", "Traceback", "*** SIGTERM received"):
+        assert dump not in stderr, stderr
+    time.sleep(2.0)
+    assert not ray_pids(str(ray_tmpdir)), "the driver left Ray processes running"
