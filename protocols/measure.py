@@ -380,6 +380,13 @@ def folder_digest(folder: Path) -> str:
     return h.hexdigest()[:16]
 
 
+def saved_model_method(folder: Path) -> str:
+    """The method a saved model folder was saved by (its ``model.json``); CorruptFileError if it is not one."""
+    from irlbench.methods.base import read_model_json
+
+    return read_model_json(folder)["method"]
+
+
 def needs_model(spec: MeasureSpec) -> bool:
     """Whether the measurement reads a fitted model from the cache (``spec.fit``)."""
     return spec.fit is not None

@@ -157,13 +157,13 @@ def reward_check(methods: Sequence[str], task: str, profile: str | CheckProfile 
         raise ConfigError(f"--model for {', '.join(unknown)}, which is not among the checked methods "
                           f"{', '.join(methods)}")
     if saved:
-        from irlbench.methods.base import read_model_json
+        from irlbench.protocols.measure import saved_model_method
 
         for m, path in saved.items():  # a folder published under the wrong name is refused before any work
             if not path.is_dir():
                 raise ConfigError(f"--model {m}={path}: {'not a folder' if path.exists() else 'no such folder'}; "
                                   "give the folder of a saved model (model.json, weights.pt)")
-            found = read_model_json(path)["method"]
+            found = saved_model_method(path)
             if found != m:
                 raise CorruptFileError(f"--model {m}={path} holds a {found!r} model, not {m!r}; give a folder "
                                        f"saved by {m!r} (or check it as --model {found}={path})")

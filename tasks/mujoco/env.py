@@ -187,7 +187,7 @@ class MujocoTaskEnv(gym.Env, ABC):
     def set_goal(self, xy: Sequence[float]) -> None:
         """Move the goal marker to ``xy`` (the next step's distance and boxes use it)."""
         if self.goal_marker_z is None:
-            raise NotImplementedError(f"{self.env_name} has no goal marker to move")
+            raise TypeError(f"{self.env_name} has no goal marker to move: its goal is part of the scene (set by reset)")
         goal = finite_vector(xy, 2, "goal xy")
         self.data.mocap_pos[self._goal] = (goal[0], goal[1], self.goal_marker_z)
         mujoco.mj_kinematics(self.model, self.data)
