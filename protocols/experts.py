@@ -13,6 +13,7 @@ Set ``IRLBENCH_XMAGICAL_EXPERTS=<root>`` and use demonstrator ``sac``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from collections.abc import Callable
@@ -50,6 +51,8 @@ def train_sac_expert(spec: str, k: int, rl: RLConfig, root: Path,
     folder = Path(root) / f"{tspec.embodiment}-{tspec.variant}"
     folder.mkdir(parents=True, exist_ok=True)
     agents: list = []
+    # The expert files hold a torch actor's weights (SAC_FORMAT), which only the sb3 backend has.
+    rl = dataclasses.replace(rl, backend="sb3")
     curve, timings = train_sac(lambda: task.make_env(tspec), EnvRewardModel(EnvRewardConfig()), rl, seed=k,
                                on_eval=on_eval, on_trained=agents.append)
     return save_actor(agents[0], folder / f"policy_{k}.pt",

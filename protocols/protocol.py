@@ -8,7 +8,7 @@ A protocol names tasks, methods and where demos come from; a *profile* (``smoke`
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +77,8 @@ class Protocol:
     """Per-method config that is part of the protocol's meaning (all profiles), over the preset's values."""
     presets: dict[str, str] = field(default_factory=dict)
     """Per-method preset at every profile (default ``paper``); a profile's ``presets`` table overrides it."""
+    backends: tuple[str, ...] = ()
+    """RL backends to run every cell with, side by side (``BACKENDS``); empty: the profile's ``rl.backend``."""
     metric: str = "success"
     figure: str = "curves"
     published: str = ""
@@ -100,6 +102,8 @@ class Protocol:
              "fractions": self.demo_fractions, "method_config": self.method_config}
         if self.presets:  # added later: protocols without presets keep their fingerprints
             d["presets"] = self.presets
+        if self.backends:
+            d["backends"] = self.backends
         return content_hash(d)
 
     def demo_specs(self, task, spec: TaskSpec) -> tuple[str, ...]:
@@ -124,8 +128,9 @@ class Protocol:
         for task_name in self.tasks:
             task = get_task(task_name)
             spec = task.resolve(task_name)
-            rl = prof.task_rl.get(task_name, prof.rl)
-            for method in self.methods:
+            task_rl = prof.task_rl.get(task_name, prof.rl)
+            rls = [replace(task_rl, backend=b) for b in self.backends] if self.backends else [task_rl]
+            for method, rl in ((m, r) for m in self.methods for r in rls):
                 learner = get_learner(method)
                 preset = self.preset_of(method, profile)
                 try:
@@ -247,18 +252,38 @@ def _read_profile(name: str, r: _Reader) -> Profile:
 
 
 def _read_rl(r: _Reader, base: RLConfig | None = None) -> RLConfig:
-    """An RLConfig from a table; with ``base``, the table overrides base's fields (all optional)."""
+    """An RLConfig from a table: the named ``settings`` (``SAC_SETTINGS``; base's, else ``sacv2``), then the
+    table's fields over it. With ``base`` (a per-task table) every field is optional and defaults to base's."""
+    from irlbench.protocols.spec import SAC_SETTINGS, rl_config
+
+    settings = r.get("settings", str, base.settings if base else "sacv2")
+    if settings not in SAC_SETTINGS:
+        raise ConfigError(f"{r._where('settings')} is {settings!r}; expected one of {', '.join(SAC_SETTINGS)}")
+    start = rl_config(settings, total_steps=1, eval_every=1, eval_episodes=1)
+    if base is not None and settings == base.settings:
+        start = base
     kw: dict[str, Any] = {}
     for f in fields(RLConfig):
-        default = getattr(base, f.name) if base else (... if f.default is f.default_factory else f.default)  # type: ignore[comparison-overlap]
-        kind = {"int": int, "float": float, "bool": bool, "tuple[int, ...]": list}[str(f.type)]
-        value = r.get(f.name, kind, default, positive=kind in (int, float) and f.name != "eval_seed_offset")
+        if f.name == "settings":
+            continue
+        required = base is None and f.name in ("total_steps", "eval_every", "eval_episodes")
+        default = ... if required else getattr(start, f.name)
+        kind = {"int": int, "float": float, "bool": bool, "str": str, "tuple[int, ...]": list}[str(f.type)]
+        value = r.get(f.name, kind, default, positive=kind in (int, float) and f.name not in _RL_MAY_BE_ZERO)
+        if kind in (int, float) and not isinstance(value, bool) and value < 0:
+            raise ConfigError(f"{r._where(f.name)} must not be negative, got {value!r}")
         kw[f.name] = tuple(value) if isinstance(value, list) else value
     r.done()
     if kw["eval_every"] > kw["total_steps"]:
         raise ConfigError(f"{r.path}: {r.prefix}eval_every ({kw['eval_every']}) exceeds total_steps "
                           f"({kw['total_steps']})")
-    return RLConfig(**kw)
+    try:
+        return RLConfig(**kw, settings=settings)
+    except (ConfigError, UnknownNameError) as e:
+        raise ConfigError(f"{r.path}: {r.prefix.rstrip('.')}: {e}") from e
+
+
+_RL_MAY_BE_ZERO = {"eval_seed_offset", "ent_lr", "initial_updates"}
 
 
 def _tables(r: _Reader, key: str) -> dict[str, dict[str, Any]]:
@@ -335,6 +360,12 @@ def parse_protocol(doc: dict[str, Any], path: str) -> Protocol:
         if m not in methods:
             raise ConfigError(f"{r._where('method_config.' + m)}: {m!r} is not one of this protocol's methods")
     presets = _names(r, "presets")
+    from irlbench.protocols.spec import BACKENDS
+
+    backends = r.strings("backends", [])
+    for b in backends:
+        if b not in BACKENDS:
+            raise ConfigError(f"{r._where('backends')}: {UnknownNameError('RL backend', b, BACKENDS)}")
     prof_table = r.sub("profiles", required=True)
     profiles = {}
     for pname in prof_table.table:
@@ -349,7 +380,7 @@ def parse_protocol(doc: dict[str, Any], path: str) -> Protocol:
                      demo_seed=demo_seed, reward_seeds=reward_seeds, profiles=profiles, path=path,
                      deviations=deviations, demo_variant=demo_variant, demo_fractions=tuple(fractions),
                      method_config=method_config, metric=metric, figure=figure, published=published,
-                     presets=presets)
+                     presets=presets, backends=backends)
     for pname, prof in profiles.items():
         for m in {**presets, **prof.presets}:
             if m not in methods:

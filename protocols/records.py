@@ -116,6 +116,23 @@ def check_records(folder: Path) -> None:
         MeasureRecord.load(path)
 
 
+def engine_of(spec: dict) -> str:
+    """The RL engine a run record's spec ran on: its ``rl.backend`` (records from before the field: ``sb3``)."""
+    return str(spec.get("rl", {}).get("backend", "sb3"))
+
+
+def engine_label(spec: dict) -> str:
+    """The engine and its settings in words, for reports: ``sbx, settings sacv2 (batch 128, lr 0.001, ...)``."""
+    rl = spec.get("rl", {})
+    settings = rl.get("settings") or ("sb3-defaults" if "backend" not in rl else "unnamed")
+    every = rl.get("train_freq", 1) / max(rl.get("gradient_steps", 1), 1)
+    arch = "x".join(str(h) for h in rl.get("net_arch", ()))
+    alpha = rl.get("ent_coef_init", 1.0)
+    return (f"{engine_of(spec)}, settings {settings} (MLP {arch}, batch {rl.get('batch_size')}, lr "
+            f"{rl.get('learning_rate')}, tau {rl.get('tau')}, an update every {every:g} env steps, alpha from "
+            f"{alpha:g}{', fused Adam' if rl.get('adam_fused') else ''})")
+
+
 def iter_results(out: Path, protocol: str, profile: str) -> Iterator[RunResult]:
     """Every run record of ``protocol`` at ``profile`` under ``out``, by run id."""
     for path in sorted((results_folder(out, protocol, profile) / "runs").glob("*.json")):

@@ -1,4 +1,12 @@
-"""RL on a learned reward: SAC (stable-baselines3), a batched reward wrapper, and evaluation.
+"""RL on a learned reward: SAC (``sbx``: stable-baselines3's JAX SAC, or ``sb3``: its torch SAC), a batched
+reward wrapper, and evaluation.
+
+Both backends run the same hyperparameters (``RLConfig``: the reference's sacv2 settings by default), through
+stable-baselines3's one training loop, replay buffer and callbacks, so a run's record, curve and evaluation do
+not depend on the backend. Two things stable-baselines3 and SBX do not offer are added here for both: the
+temperature's own Adam (learning rate and beta1, sacv2's ``--alpha_lr``/``--alpha_beta``) and the burst of
+``initial_updates`` updates when learning starts (sacv2's ``train.py``). Both learn log(alpha) (the reference
+steps alpha itself), a named deviation.
 
 The policy observes the task's state; the reward model sees what it consumes (boxes, frames,
 state), which the task env puts into ``info`` at step time. Evaluation follows the reference:
@@ -12,17 +20,19 @@ are not the paper's metric; they tell methods apart at budgets that leave every 
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from stable_baselines3 import SAC
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 from irlbench.methods.base import ObsBatch, RewardModel
 from irlbench.protocols.spec import RLConfig
+from irlbench.tasks.errors import ConfigError
 
 SECONDARY = {"distance": "final_distance", "success_05": "success_05", "success_15": "success_15"}
 """``info`` key at an episode's last step -> name of its mean in an evaluation's results."""
@@ -169,23 +179,159 @@ class EvalCurveCallback(BaseCallback):
             self._evaluate()
 
 
+ONE_THREAD_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+"""XLA's flags for one compute thread on the CPU (a Ray task has one core; torch gets ``set_num_threads(1)``)."""
+
+
+def _sbx_sac() -> type:
+    """SBX's SAC class, imported with XLA on one thread (the flags count only before JAX starts)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_multi_thread_eigen" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {ONE_THREAD_XLA}".strip()
+    global _SBX_SAC
+    if _SBX_SAC is not None:
+        return _SBX_SAC
+    try:
+        import sbx  # noqa: F401
+    except ImportError as e:
+        raise ConfigError(f"rl.backend = 'sbx' needs the sbx-rl package (JAX's SAC): pip install sbx-rl, or set "
+                          f"rl.backend = 'sb3' in the protocol's [profiles.<profile>.rl] table ({e})") from None
+    _SBX_SAC = _sbx_reference_sac()
+    return _SBX_SAC
+
+
+_SBX_SAC: type | None = None
+
+
+def _temperature_lr(agent: Any, rl: RLConfig) -> float:
+    return rl.ent_lr or float(agent.lr_schedule(1))
+
+
+class _SB3SAC(SAC):
+    """stable-baselines3's SAC with the temperature's own Adam and the initial burst of updates."""
+
+    def __init__(self, *args: Any, rl: RLConfig, **kwargs: Any):
+        self._rl, self._burst = rl, rl.initial_updates
+        super().__init__(*args, **kwargs)
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        if self.ent_coef_optimizer is not None and (self._rl.ent_lr or self._rl.ent_beta1 != 0.9):
+            import torch
+
+            self.ent_coef_optimizer = torch.optim.Adam([self.log_ent_coef], lr=_temperature_lr(self, self._rl),
+                                                       betas=(self._rl.ent_beta1, 0.999))
+
+    def _update_learning_rate(self, optimizers: Any) -> None:
+        if self._rl.ent_lr:  # the temperature keeps its own rate (SB3 would set the actor's)
+            optimizers = [o for o in optimizers if o is not self.ent_coef_optimizer]
+        super()._update_learning_rate(optimizers)
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        if self._burst:
+            gradient_steps, self._burst = self._burst, 0
+        super().train(gradient_steps=gradient_steps, batch_size=batch_size)
+
+
+def _sbx_reference_sac() -> type:
+    import jax
+    import optax
+    import sbx
+    from flax.training.train_state import TrainState
+    from sbx.sac.policies import SACPolicy
+    from sbx.sac.sac import EntropyCoef
+
+    @jax.jit
+    def sample(actor_state: Any, obs: Any, key: Any) -> tuple[Any, Any, Any]:
+        key, noise_key = jax.random.split(key, 2)
+        return actor_state.apply_fn(actor_state.params, obs).sample(seed=noise_key), key, noise_key
+
+    class _Policy(SACPolicy):
+        """SBX's SAC policy, with the exploration step's key split and sample in one jitted call (SBX makes
+        two dispatches): the same actions from the same keys, about 20% more env steps/s on xArm Reach."""
+
+        def _predict(self, observation: Any, deterministic: bool = False) -> Any:
+            if deterministic or self.use_sde:
+                return super()._predict(observation, deterministic=deterministic)
+            action, self.key, self.noise_key = sample(self.actor_state, observation, self.key)
+            return action
+
+    class _SBXSAC(sbx.SAC):
+        """SBX's SAC with the temperature's own Adam and the initial burst of updates."""
+
+        policy_aliases = {**sbx.SAC.policy_aliases, "MlpPolicy": _Policy}
+
+        def __init__(self, *args: Any, rl: RLConfig, **kwargs: Any):
+            self._rl, self._burst = rl, rl.initial_updates
+            super().__init__(*args, **kwargs)
+
+        def _setup_model(self) -> None:
+            super()._setup_model()
+            if isinstance(self.ent_coef, EntropyCoef) and (self._rl.ent_lr or self._rl.ent_beta1 != 0.9):
+                self.ent_coef_state = TrainState.create(
+                    apply_fn=self.ent_coef.apply, params=self.ent_coef_state.params,
+                    tx=optax.adam(learning_rate=_temperature_lr(self, self._rl), b1=self._rl.ent_beta1))
+
+        def train(self, gradient_steps: int, batch_size: int) -> None:
+            if self._burst:
+                gradient_steps, self._burst = self._burst, 0
+            super().train(gradient_steps=gradient_steps, batch_size=batch_size)
+
+    return _SBXSAC
+
+
+def make_sac(rl: RLConfig, env: VecEnv, seed: int) -> Any:
+    """The SAC agent of ``rl.backend`` with ``rl``'s hyperparameters on ``env`` (not trained yet)."""
+    kwargs: dict[str, Any] = {
+        "learning_rate": rl.learning_rate, "buffer_size": min(rl.buffer_size, rl.total_steps),
+        "learning_starts": rl.learning_starts, "batch_size": rl.batch_size, "tau": rl.tau, "gamma": rl.gamma,
+        "train_freq": rl.train_freq, "gradient_steps": rl.gradient_steps,
+        "ent_coef": "auto" if rl.ent_coef_init == 1.0 else f"auto_{rl.ent_coef_init}", "seed": seed, "verbose": 0}
+    if rl.backend == "sb3":
+        policy_kwargs = {"net_arch": list(rl.net_arch), "optimizer_kwargs": {"fused": True} if rl.adam_fused else {}}
+        return _SB3SAC("MlpPolicy", env, rl=rl, policy_kwargs=policy_kwargs, device="cpu", **kwargs)
+    return _sbx_sac()("MlpPolicy", env, rl=rl, policy_kwargs={"net_arch": list(rl.net_arch)}, **kwargs)
+
+
+class StepReporter(BaseCallback):
+    """Calls ``on_steps(env_steps_done, total_steps)`` at the start, at most every ``every_s`` seconds, and at
+    the end: how a running run tells the driver how far it is."""
+
+    def __init__(self, on_steps: Callable[[int, int], None], total: int, every_s: float = 2.0):
+        super().__init__()
+        self.on_steps, self.total, self.every_s = on_steps, total, every_s
+        self._last = 0.0
+
+    def _report(self) -> None:
+        self._last = time.monotonic()
+        self.on_steps(int(self.num_timesteps), self.total)
+
+    def _on_training_start(self) -> None:
+        self._report()
+
+    def _on_step(self) -> bool:
+        if time.monotonic() - self._last >= self.every_s:
+            self._report()
+        return True
+
+    def _on_training_end(self) -> None:
+        self._report()
+
+
 def train_sac(make_env: Callable[[], Any], model: RewardModel, rl: RLConfig, seed: int,
               on_eval: Callable[[dict], None] | None = None,
-              on_trained: Callable[[SAC], None] | None = None) -> tuple[list[dict], dict[str, float]]:
+              on_trained: Callable[[Any], None] | None = None,
+              on_steps: Callable[[int, int], None] | None = None) -> tuple[list[dict], dict[str, float]]:
     """Train SAC on ``model``'s reward; returns the evaluation curve and timings.
 
-    ``on_trained`` receives the trained agent (e.g. to save its actor as an expert).
+    ``on_trained`` receives the trained agent (e.g. to save its actor as an expert); ``on_steps(done, total)``
+    hears about the env steps done every couple of seconds (``StepReporter``).
     """
     t0 = time.perf_counter()
     venv = DummyVecEnv([make_env for _ in range(rl.n_envs)])
     venv.seed(seed)
     env = LearnedRewardVecEnv(venv, model)
-    agent = SAC("MlpPolicy", env, learning_rate=rl.learning_rate, buffer_size=min(rl.buffer_size, rl.total_steps),
-                learning_starts=rl.learning_starts, batch_size=rl.batch_size, tau=rl.tau, gamma=rl.gamma,
-                train_freq=rl.train_freq, gradient_steps=rl.gradient_steps,
-                policy_kwargs={"net_arch": list(rl.net_arch),
-                               "optimizer_kwargs": {"fused": True} if rl.adam_fused else {}},
-                seed=seed, device="cpu", verbose=0)
+    agent = make_sac(rl, env, seed)
     eval_time = [0.0]
 
     def eval_fn() -> dict[str, float]:
@@ -195,7 +341,8 @@ def train_sac(make_env: Callable[[], Any], model: RewardModel, rl: RLConfig, see
         return out
 
     callback = EvalCurveCallback(eval_fn, rl.eval_every, on_eval)
-    agent.learn(total_timesteps=rl.total_steps, callback=callback)
+    callbacks = [callback, StepReporter(on_steps, rl.total_steps)] if on_steps else [callback]
+    agent.learn(total_timesteps=rl.total_steps, callback=CallbackList(callbacks))
     env.close()
     if on_trained:
         on_trained(agent)

@@ -23,6 +23,7 @@ import pandas as pd
 from irlbench.protocols.records import (
     MeasureRecord,
     ProtocolRecord,
+    engine_label,
     iter_measurements,
     iter_results,
     protocol_name,
@@ -298,6 +299,12 @@ def presets_markdown(rec: ProtocolRecord) -> list[str]:
     return lines
 
 
+def engines_markdown(results: list) -> list[str]:
+    """Which RL engine and SAC settings made the runs (records from before the choice read as ``sb3``)."""
+    counts = Counter(engine_label(r.spec) for r in results)
+    return ["", "## RL engine", "", *[f"- {n} run{'s' if n != 1 else ''}: {label}" for label, n in counts.items()]]
+
+
 def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration: Path | None = CALIBRATION) -> Path:
     """Write ``report.md``, ``results.parquet`` and the figures into the protocol's results folder.
 
@@ -409,6 +416,7 @@ def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration
               "runs reused from another protocol count the time they took there.", "",
               speed_summary(results, read_calibration(calibration))]
     lines += presets_markdown(rec)
+    lines += engines_markdown(results)
     lines += ["", "## Deviations from the paper's protocol", ""]
     lines += [f"- {d}" for d in rec.deviations]
     if profile == "paper" and not rec.deviations:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from irlbench.protocols.records import iter_results
+from irlbench.protocols.records import engine_of, iter_results
 from irlbench.tasks.errors import ConfigError
 
 
@@ -19,7 +19,8 @@ def curves_frame(out: Path, protocol: str, profile: str) -> pd.DataFrame:
         for point in res.curve:
             rows.append({"run_id": res.run_id, "protocol": spec["protocol"], "profile": profile,
                          "task": spec["task"], "method": spec["method"], "seed": spec["seed"],
-                         "n_demos": n_demos, "reused_from": res.reused_from.get("protocol", ""), **point})
+                         "n_demos": n_demos, "backend": engine_of(spec),
+                         "reused_from": res.reused_from.get("protocol", ""), **point})
     if not rows:
         raise ConfigError(f"no finished runs of {protocol!r} at profile {profile!r} under {out}; "
                           f"run `irlbench run {protocol} --profile {profile} --out {out}` first")

@@ -146,4 +146,5 @@ eval_episodes = 2
 learning_starts = 100
 batch_size = 32
 net_arch = [16, 16]
+initial_updates = 0
 {tail}""".replace("'", '"')

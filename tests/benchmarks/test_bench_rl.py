@@ -1,25 +1,49 @@
-"""SAC env-steps/s with the GraphIRL reward vs with the env reward, measured in the same run.
+"""The RL engine's speed and memory, ratios from one run on one thread (issue 19).
 
-Target (issue 2): ratio >= 0.9 — the batched reward wrapper must not slow RL down noticeably.
+* env steps/s of the new default (SBX, the reference's sacv2 settings) against what ``small`` ran before it
+  (stable-baselines3's torch SAC, 128x128, batch 256, an update every env step, fused Adam), on xArm Reach
+  with the env reward and with the GraphIRL reward. Target: >= 5x for both.
+* The learned-reward overhead on the new default: GraphIRL reward >= 0.9 x env reward.
+* The torch backend at the same settings, for the record (the backend choice: reports/engines/sac-backends.md).
+* Peak memory of one worker process (a fresh interpreter running one run) per backend.
+
+Whole runs are timed as a protocol runs them: random steps, the burst of updates, training; the evaluation is
+excluded (``env_steps_per_s``). Each engine first runs once untimed, so JAX's compilation (once per worker
+process and network shape) is not counted.
+
 Run: pytest -m benchmark --benchmark-enable tests/benchmarks/test_bench_rl.py -s
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import statistics
+import subprocess
+import sys
 
 import pytest
 
 from irlbench.methods.registry import get_learner
 from irlbench.protocols.rl import train_sac
-from irlbench.protocols.spec import RLConfig
+from irlbench.protocols.spec import rl_config
 from irlbench.tasks import get_task
 from irlbench.tasks.demos import DemoRequest, collect_demos
 
 pytestmark = pytest.mark.benchmark
 
+BUDGET = {"total_steps": 4000, "eval_every": 100_000, "eval_episodes": 1, "learning_starts": 1000}
+ENGINES = {
+    "sbx-sacv2": rl_config("sacv2", **BUDGET),  # the new default
+    "sb3-sacv2": rl_config("sacv2", backend="sb3", **BUDGET),
+    "before": rl_config("sb3-defaults", net_arch=(128, 128), adam_fused=True, **BUDGET),  # small until now
+}
 
-def test_sac_speed_graphirl_vs_env_reward():
+
+def test_sac_engine_speed_and_learned_reward_overhead():
+    import torch
+
+    torch.set_num_threads(1)
     task = get_task("xarm/reach")
     spec = task.resolve("xarm/reach")
     demos = collect_demos(DemoRequest(spec="xarm/reach", n=4, seed=0, demonstrator="xarm"))
@@ -29,14 +53,47 @@ def test_sac_speed_graphirl_vs_env_reward():
         # Speed does not depend on how well the encoder is trained: a few steps at paper width.
         "graphirl": graphirl.fit(demos, graphirl.make_config({"iterations": 5, "num_frames": 16})),
     }
-    rl = RLConfig(total_steps=1500, eval_every=100_000, eval_episodes=1, learning_starts=300)
-    rates: dict[str, list[float]] = {m: [] for m in models}
-    for repeat in range(3):  # alternate, so drifts in machine load hit both alike
-        for name, model in models.items():
-            _, timings = train_sac(lambda: task.make_env(spec), model, rl, seed=repeat)
-            rates[name].append(timings["env_steps_per_s"])
-    med = {m: statistics.median(v) for m, v in rates.items()}
-    ratio = med["graphirl"] / med["env_reward"]
-    print(f"\nSAC env steps/s, median of 3 (1 torch thread): env_reward {med['env_reward']:.0f}, "
-          f"graphirl {med['graphirl']:.0f}; ratio {ratio:.3f} (target >= 0.9)")
-    assert ratio >= 0.9
+    for rl in ENGINES.values():  # untimed: JAX compiles once per process and shape, as a worker does
+        for model in models.values():
+            train_sac(lambda: task.make_env(spec), model, dataclasses.replace(rl, total_steps=1200), seed=99)
+    rates: dict[tuple[str, str], list[float]] = {(e, m): [] for e in ENGINES for m in models}
+    for repeat in range(3):  # alternate, so drifts in machine load hit every engine alike
+        for engine, rl in ENGINES.items():
+            for name, model in models.items():
+                _, timings = train_sac(lambda: task.make_env(spec), model, rl, seed=repeat)
+                rates[(engine, name)].append(timings["env_steps_per_s"])
+    med = {k: statistics.median(v) for k, v in rates.items()}
+    lines = ["", "SAC env steps/s on xArm Reach, median of 3 whole 4000-step runs (1 thread):"]
+    for (engine, name), v in med.items():
+        lines.append(f"  {engine:10s} {name:10s} {v:6.0f}  ({v / med[('before', name)]:.2f}x the engine before)")
+    overhead = med[("sbx-sacv2", "graphirl")] / med[("sbx-sacv2", "env_reward")]
+    lines.append(f"  GraphIRL reward / env reward on the new default: {overhead:.3f} (target >= 0.9)")
+    print("\n".join(lines))
+    for name in models:
+        assert med[("sbx-sacv2", name)] / med[("before", name)] >= 5, f"new default < 5x the engine before ({name})"
+    assert overhead >= 0.9
+
+
+WORKER = """
+import json, resource, sys, torch
+torch.set_num_threads(1)
+from irlbench.methods.env_reward import EnvRewardConfig, EnvRewardModel
+from irlbench.protocols.rl import train_sac
+from irlbench.protocols.spec import rl_config
+from irlbench.tasks import get_task
+task = get_task("xarm/reach"); spec = task.resolve("xarm/reach")
+rl = rl_config("sacv2", backend=sys.argv[1], total_steps=2000, eval_every=2000, eval_episodes=2)
+train_sac(lambda: task.make_env(spec), EnvRewardModel(EnvRewardConfig()), rl, seed=0)
+print(json.dumps({"max_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def test_worker_memory_per_backend():
+    """Peak RSS of a fresh process that imports the engine and runs one short Reach run."""
+    peak = {}
+    for backend in ("sbx", "sb3"):
+        out = subprocess.run([sys.executable, "-c", WORKER, backend], capture_output=True, text=True, check=True)
+        peak[backend] = json.loads(out.stdout.strip().splitlines()[-1])["max_rss_mib"]
+    print(f"\npeak memory of one worker process running a Reach run: sbx {peak['sbx']:.0f} MiB, "
+          f"sb3 {peak['sb3']:.0f} MiB")
+    assert peak["sbx"] < 4096 and peak["sb3"] < 4096

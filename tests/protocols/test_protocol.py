@@ -194,7 +194,7 @@ def test_builtin_protocol_smoke_demos_pass_every_methods_demo_checks(name, tmp_p
         learner = get_learner(r.method)
         demos = r.demos.load(tmp_path / "cache" / "demos")
         learner.check_demos(demos, learner.make_config(dict(r.method_config)))
-    assert checked or name.startswith("env-reward")
+    assert checked or name.startswith("env-reward") or name == "sac-backends"  # env reward only: no demos
 
 
 def test_rl_fields_added_later_keep_stored_run_ids(tmp_path):
@@ -202,7 +202,8 @@ def test_rl_fields_added_later_keep_stored_run_ids(tmp_path):
     old = runs[0].to_json()
     old["rl"].pop("adam_fused")  # a run stored before the field existed
     assert RunSpec.from_json(old).run_id == runs[0].run_id
-    fused = load_protocol(write(tmp_path, TOY.replace("batch_size = 32", "batch_size = 32\nadam_fused = true")))
+    fused = load_protocol(write(tmp_path, TOY.replace("batch_size = 32", "batch_size = 32\nadam_fused = true\n"
+                                                                         "backend = 'sb3'")))
     run = fused.expand("smoke")[0]
     assert run.rl.adam_fused is True and run.run_id != runs[0].run_id
 

@@ -105,7 +105,7 @@ def test_adam_fused_reaches_sacs_actor_and_critic_optimizers():
     seen = {}
     for fused in (False, True):
         rl = RLConfig(total_steps=120, eval_every=120, eval_episodes=1, learning_starts=60, batch_size=16,
-                      net_arch=(8, 8), adam_fused=fused)
+                      net_arch=(8, 8), adam_fused=fused, backend="sb3")
 
         def keep(agent, fused=fused):
             seen[fused] = [bool(opt.defaults.get("fused")) for opt in

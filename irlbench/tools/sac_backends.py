@@ -1,0 +1,139 @@
+"""The backend comparison behind ``rl.backend``'s default: SBX vs stable-baselines3 SAC at the same settings.
+
+Reads the ``sac-backends`` protocol's run records and writes ``reports/engines/sac-backends.md`` (with its
+figure as PNG and PDF and the table as JSON): per task and backend, success at every evaluation step (mean and
+95 % percentile-bootstrap interval over seeds), whether each backend's mean lies in the other's interval at
+every step (the criterion for making the faster backend the default), and the measured env steps/s.
+
+    irlbench run sac-backends --profile small --out reports/results
+    python -m irlbench.tools.sac_backends --out reports/results --write reports/engines
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pandas as pd
+
+from irlbench.protocols.records import engine_label, iter_results, write_json
+from irlbench.reports.stats import bootstrap_ci
+from irlbench.reports.tables import curves_frame
+
+PROTOCOL = "sac-backends"
+
+
+def comparison(out: Path, profile: str = "small") -> pd.DataFrame:
+    """One row per (task, env step, backend): seeds, mean success, its 95 % interval."""
+    curves = curves_frame(out, PROTOCOL, profile)
+    rows = []
+    for (task, step, backend), g in curves.groupby(["task", "step", "backend"]):
+        lo, hi = bootstrap_ci(g["success"].to_numpy())
+        rows.append({"task": task, "step": int(step), "backend": backend, "seeds": len(g),
+                     "success": float(g["success"].mean()), "ci_low": lo, "ci_high": hi})
+    return pd.DataFrame(rows)
+
+
+def agreement(table: pd.DataFrame, a: str = "sbx", b: str = "sb3") -> pd.DataFrame:
+    """Per (task, step): is each backend's mean inside the other's 95 % interval?"""
+    wide = table.pivot_table(index=["task", "step"], columns="backend", values=["success", "ci_low", "ci_high"])
+    ok = ((wide["success"][a] >= wide["ci_low"][b]) & (wide["success"][a] <= wide["ci_high"][b])
+          & (wide["success"][b] >= wide["ci_low"][a]) & (wide["success"][b] <= wide["ci_high"][a]))
+    return ok.rename("within").reset_index()
+
+
+def speeds(out: Path, profile: str = "small") -> pd.DataFrame:
+    rows = [{"task": r.spec["task"], "backend": str(r.spec["rl"].get("backend", "sb3")),
+             "env_steps_per_s": r.timings["env_steps_per_s"], "rl_s": r.timings["rl_s"]}
+            for r in iter_results(out, PROTOCOL, profile)]
+    return pd.DataFrame(rows).groupby(["task", "backend"]).median().reset_index()
+
+
+def figure(table: pd.DataFrame, path: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = sorted(table.task.unique())
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for backend, color in (("sbx", "tab:blue"), ("sb3", "tab:orange")):
+            g = table[(table.task == task) & (table.backend == backend)].sort_values("step")
+            ax.plot(g.step, g.success, color=color, label=f"{backend} (n={g.seeds.max()})")
+            ax.fill_between(g.step, g.ci_low, g.ci_high, color=color, alpha=0.2)
+        ax.set_title(task.split(":")[0])
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("success (mean, 95% CI)")
+        ax.set_ylim(-0.02, 1.02)
+        ax.legend(loc="lower right")
+    fig.tight_layout()
+    paths = [path.with_suffix(".png"), path.with_suffix(".pdf")]
+    for p in paths:
+        fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return paths
+
+
+def write_report(out: Path, folder: Path, profile: str = "small") -> Path:
+    table = comparison(out, profile)
+    agree = agreement(table)
+    speed = speeds(out, profile)
+    records = list(iter_results(out, PROTOCOL, profile))
+    engines = sorted({engine_label(r.spec) for r in records})
+    folder.mkdir(parents=True, exist_ok=True)
+    figure(table, folder / "sac-backends")
+    write_json(folder / "sac-backends.json", {"profile": profile, "runs": len(records), "engines": engines,
+                                              "curve": table.to_dict("records"),
+                                              "within": agree.to_dict("records"),
+                                              "speed": speed.to_dict("records")})
+    lines = [
+        "# SAC backends side by side: SBX (JAX) vs stable-baselines3 (torch)", "",
+        f"Protocol `{PROTOCOL}` at profile `{profile}`: {len(records)} runs, SAC on the env reward, the same "
+        "settings on both backends, the same seeds, evaluation episodes and records. Engines:", "",
+        *[f"- {e}" for e in engines], "",
+        "Success at each evaluation step: mean over seeds [95 % percentile-bootstrap interval]; *within* says "
+        "whether each backend's mean lies inside the other's interval at that step.", ""]
+    for task in sorted(table.task.unique()):
+        t = table[table.task == task]
+        a = agree[agree.task == task].set_index("step")["within"]
+        lines += [f"## {task}", "", "| env steps | sbx | sb3 | within |", "|---|---|---|---|"]
+        for step in sorted(t.step.unique()):
+            cells = []
+            for backend in ("sbx", "sb3"):
+                r = t[(t.step == step) & (t.backend == backend)]
+                cells.append("—" if r.empty else f"{r.success.iloc[0]:.2f} [{r.ci_low.iloc[0]:.2f}, "
+                             f"{r.ci_high.iloc[0]:.2f}] (n={r.seeds.iloc[0]})")
+            lines.append(f"| {step} | {cells[0]} | {cells[1]} | {'yes' if a.get(step, False) else 'no'} |")
+        n_ok, n_all = int(a.sum()), len(a)
+        lines += ["", f"Within each other's interval at {n_ok} of {n_all} evaluation steps.", ""]
+    lines += ["## Speed", "",
+              "Median env steps/s of the runs above (RL time without evaluation; two runs at a time on the 2-core "
+              "machine, beside other work, so these are the grid's own speeds, not a benchmark: "
+              "`pytest -m benchmark tests/benchmarks/test_bench_rl.py -s` measures the ratios on one thread, "
+              "alone).", "", "| task | backend | env steps/s | RL seconds |", "|---|---|---|---|"]
+    for _, r in speed.iterrows():
+        lines.append(f"| {r.task} | {r.backend} | {r.env_steps_per_s:.0f} | {r.rl_s:.0f} |")
+    both = agree["within"].all() if len(agree) else False
+    lines += ["", "## Verdict", "",
+              ("Both backends learn alike by this criterion (each mean within the other's 95 % interval at every "
+               "evaluation step, on both tasks)" if both else
+               f"The backends differ at {int((~agree['within']).sum())} of {len(agree)} evaluation steps"),
+              "", "Figure: [PNG](sac-backends.png), [PDF](sac-backends.pdf); data: `sac-backends.json`.", ""]
+    path = folder / "sac-backends.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("reports/results"), help="the results folder of the runs")
+    ap.add_argument("--profile", default="small")
+    ap.add_argument("--write", type=Path, default=Path("reports/engines"), help="where the report goes")
+    args = ap.parse_args(argv)
+    print(f"report written to {write_report(args.out, args.write, args.profile)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
