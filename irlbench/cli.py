@@ -191,6 +191,15 @@ def _resume_command(args, *, how: bool = True) -> str:
     return " ".join(parts)
 
 
+def run_progress(stream=None):
+    """The progress display of ``run``, ``reproduce`` and ``regress``: each finished item's line and, while RL
+    runs train, their env steps, speed and the ETA (a status line rewritten in place on a terminal; on a log, a
+    line every ``protocols.progress.LOG_EVERY_S`` seconds). Pass it with ``live=True``; ``close()`` it after."""
+    from irlbench.protocols.progress import ProgressPrinter
+
+    return ProgressPrinter(sys.stderr if stream is None else stream)
+
+
 def cmd_run(args) -> int:
     from irlbench.protocols.protocol import load_protocol
     from irlbench.protocols.runner import run_protocol, select_runs
@@ -201,12 +210,13 @@ def cmd_run(args) -> int:
     print(f"{proto.name} at profile {args.profile}: {len(runs)} runs, then their measurements; results in {args.out}",
           file=sys.stderr)
     start, started = _executor_factory(args)
+    progress = run_progress()
     try:
-        summary = run_protocol(proto, args.profile, args.out, start,
-                               progress=lambda p: print(p.line(), file=sys.stderr), allow_mixed=args.allow_mixed,
-                               tasks=args.task or (), methods=args.method or (), reuse=not args.no_reuse,
-                               refit_missing=args.refit_missing)
+        summary = run_protocol(proto, args.profile, args.out, start, progress=progress, live=True,
+                               allow_mixed=args.allow_mixed, tasks=args.task or (), methods=args.method or (),
+                               reuse=not args.no_reuse, refit_missing=args.refit_missing)
     finally:
+        progress.close()  # a status line left on the terminal: cleared before anything else is printed
         for executor in started:
             executor.close()
     reused = f", {summary.reused} reused from other protocols" if summary.reused else ""
@@ -283,8 +293,11 @@ def cmd_regress(args) -> int:
     print(f"regression gate: {len(proto.expand(args.profile))} runs of {proto.name} at {args.profile} into {out}",
           file=sys.stderr)
     # The gate compares success rates only: no measurement stage.
-    summary = run_protocol(proto, args.profile, out, executor, progress=lambda p: print(p.line(), file=sys.stderr),
-                           measure=())
+    progress = run_progress()
+    try:
+        summary = run_protocol(proto, args.profile, out, executor, progress=progress, live=True, measure=())
+    finally:
+        progress.close()
     executor.close()
     for what, err in summary.failures:
         print(f"FAILED {what}:\n  {err}", file=sys.stderr)

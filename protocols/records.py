@@ -133,6 +133,29 @@ def engine_label(spec: dict) -> str:
             f"{alpha:g}{', fused Adam' if rl.get('adam_fused') else ''})")
 
 
+def check_engines(folder: Path, engines: set[str], allow_mixed: bool = False) -> None:
+    """Refuse to add runs to a results folder holding runs another RL engine made (unless ``allow_mixed``).
+
+    The protocol's version guards its meaning; this guards the engine, which a protocol file can change (or a
+    ``--set``) without a new version: a report mixing engines would compare two implementations.
+
+    Raises:
+        ConfigError: some of the folder's runs are of an engine not in ``engines``; names them and the fix.
+    """
+    from collections import Counter
+
+    other: Counter[str] = Counter()
+    for path in sorted((Path(folder) / "runs").glob("*.json")):
+        engine = engine_of(RunResult.load(path).spec)
+        if engine not in engines:
+            other[engine] += 1
+    if other and not allow_mixed:
+        found = ", ".join(f"{n} of engine {e!r}" for e, n in sorted(other.items()))
+        raise ConfigError(f"{folder} holds runs of another RL engine ({found}); this protocol runs "
+                          f"{', '.join(sorted(engines))}. Use another --out, archive those runs, or pass "
+                          "--allow-mixed to add to them anyway. Nothing was changed.")
+
+
 def iter_results(out: Path, protocol: str, profile: str) -> Iterator[RunResult]:
     """Every run record of ``protocol`` at ``profile`` under ``out``, by run id."""
     for path in sorted((results_folder(out, protocol, profile) / "runs").glob("*.json")):

@@ -18,11 +18,15 @@ it again.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
+import inspect
 import json
 import os
 import time
 import traceback
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -31,6 +35,7 @@ from typing import Any
 
 from irlbench.methods.fitting import FitSpec, fit_or_load, is_fitted
 from irlbench.protocols.measure import PROTOCOL_MEASURES, plan_measurements
+from irlbench.protocols.progress import ActiveRun, RunBoard, format_duration, status_line
 from irlbench.protocols.protocol import Protocol
 from irlbench.protocols.records import (
     MeasureRecord,
@@ -45,7 +50,8 @@ from irlbench.protocols.speed import reference_speed
 from irlbench.tasks.errors import ConfigError, IrlbenchError
 
 __all__ = ["Executor", "Progress", "ProtocolMismatchError", "RayExecutor", "RunSummary", "SerialExecutor",
-           "execute_run", "iter_results", "measure_stage", "results_folder", "run_protocol", "select_runs"]
+           "execute_run", "format_duration", "iter_results", "measure_stage", "reporting_steps", "results_folder",
+           "run_protocol", "select_runs"]
 
 # --- the three stages, each a plain function a worker can run ----------------------------------
 
@@ -56,8 +62,35 @@ def _make_demo_set(req, cache: Path) -> str:
     return load_or_collect(req, cache / "demos").key
 
 
-def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | None = None) -> RunResult:
-    """One run, start to finish: reward model (cached), SAC on it, evaluation curve."""
+StepReporter = Callable[[int, int], None]
+"""``on_steps(env_steps_done, total_steps)``: how a running RL run tells the driver how far it is."""
+
+_step_reporter: contextvars.ContextVar[StepReporter | None] = contextvars.ContextVar("irlbench_step_reporter",
+                                                                                   default=None)
+
+
+@contextlib.contextmanager
+def reporting_steps(on_steps: StepReporter | None) -> Iterator[None]:
+    """Within it, ``execute_run`` reports its env steps to ``on_steps`` (unless given its own).
+
+    The executors hand a worker its run's reporter this way rather than as an argument of ``_worker``, so that a
+    wrapped ``_worker(kind, item, cache)`` or ``execute_run(spec, cache, on_eval)`` (a test's, a setup hook's)
+    keeps working and still reports.
+    """
+    token = _step_reporter.set(on_steps)
+    try:
+        yield
+    finally:
+        _step_reporter.reset(token)
+
+
+def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | None = None,
+                on_steps: StepReporter | None = None) -> RunResult:
+    """One run, start to finish: reward model (cached), SAC on it, evaluation curve.
+
+    ``on_steps(done, total)`` hears the env steps done (``train_sac``'s ``on_steps``); by default, the reporter
+    of the enclosing ``reporting_steps``, if any.
+    """
     import torch
 
     from irlbench.methods.registry import get_learner
@@ -79,7 +112,8 @@ def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | No
     def make_env():
         return task.make_env(tspec, frame_views=views, image_size=size)
 
-    curve, timings = train_sac(make_env, model, spec.rl, spec.seed, on_eval)
+    on_steps = on_steps if on_steps is not None else _step_reporter.get()
+    curve, timings = train_sac(make_env, model, spec.rl, spec.seed, on_eval, on_steps=on_steps)
     timings.update({"model_s": t_fit, "total_s": time.perf_counter() - t0, "speed_ref": speed})
     return RunResult(run_id=spec.run_id, spec=spec.to_json(), curve=curve, timings=timings, versions=versions(),
                      reward_model={"method": spec.method, "fit_key": spec.fit.key,
@@ -87,7 +121,8 @@ def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | No
 
 
 def _worker(kind: str, item: Any, cache: str) -> Any:
-    """Entry point of a worker process (a Ray task, or the serial executor)."""
+    """Entry point of a worker process (a Ray task, or the serial executor). A "run" item reports its env steps
+    to the reporter of the enclosing ``reporting_steps`` (the executor's)."""
     import torch
 
     torch.set_num_threads(1)  # one core per task: Ray schedules num_cpus=1
@@ -109,13 +144,23 @@ def _worker(kind: str, item: Any, cache: str) -> Any:
 # --- executors ----------------------------------------------------------------------------------
 
 
+ItemProgress = Callable[[int, int, int], None]
+"""``progress(index, env_steps_done, total_steps)``: run ``items[index]`` has done that many env steps."""
+
+
 class Executor(ABC):
-    """Runs ``_worker(kind, item, cache)`` over items, yielding ``(item, result, error)`` as they finish."""
+    """Runs ``_worker(kind, item, cache)`` over items, yielding ``(item, result, error)`` as they finish.
+
+    ``progress``, if given, hears the env steps of the running "run" items while they train, by their index in
+    ``items``: best-effort (a report that fails or never arrives must not fail or hold up a run). An executor
+    whose ``map`` has no ``progress`` parameter is accepted too: its runs are reported when they finish only.
+    """
 
     parallelism: int = 1
 
     @abstractmethod
-    def map(self, kind: str, items: list, cache: Path) -> Iterator[tuple[Any, Any, str | None]]: ...
+    def map(self, kind: str, items: list, cache: Path,
+            progress: ItemProgress | None = None) -> Iterator[tuple[Any, Any, str | None]]: ...
 
     def close(self) -> None:  # noqa: B027 - most executors hold nothing
         pass
@@ -124,12 +169,55 @@ class Executor(ABC):
 class SerialExecutor(Executor):
     """In-process, one item at a time: for tests and debugging (Ray has no local mode any more)."""
 
-    def map(self, kind, items, cache):
-        for item in items:
+    def map(self, kind, items, cache, progress=None):
+        for index, item in enumerate(items):
+            on_steps = _best_effort(lambda done, total, i=index: progress(i, done, total)) if progress else None
             try:
-                yield item, _worker(kind, item, str(cache)), None
+                with reporting_steps(on_steps):
+                    result = _worker(kind, item, str(cache))
             except Exception as e:  # noqa: BLE001 - one failed run must not lose the others
                 yield item, None, _describe(e)
+            else:
+                yield item, result, None
+
+
+def _best_effort(fn: Callable[..., None], what: str = "this run") -> Callable[..., None]:
+    """``fn``, except that its first failure is a warning and turns it off (progress must not fail a run)."""
+    failed = []
+
+    def call(*args: Any) -> None:
+        if failed:
+            return
+        try:
+            fn(*args)
+        except Exception as e:  # noqa: BLE001 - best-effort: anything it raises
+            failed.append(e)
+            warnings.warn(f"a progress report failed, no more live progress for {what}: {type(e).__name__}: {e}",
+                          RuntimeWarning, stacklevel=2)
+
+    return call
+
+
+class _Mailbox:
+    """A Ray actor (``num_cpus=0``) holding the latest env steps each running run reported; the driver drains it."""
+
+    def __init__(self) -> None:
+        self.latest: dict[Any, tuple[int, int]] = {}
+
+    def report(self, key: Any, done: int, total: int) -> None:
+        self.latest[key] = (done, total)
+
+    def drain(self) -> dict[Any, tuple[int, int]]:
+        latest, self.latest = self.latest, {}
+        return latest
+
+
+def _ray_worker(kind: str, item: Any, cache: str, mailbox: Any = None, key: Any = None) -> Any:
+    """A Ray task: ``_worker``, its env steps sent fire-and-forget to ``mailbox`` under ``key``."""
+    if mailbox is None:
+        return _worker(kind, item, cache)
+    with reporting_steps(_best_effort(lambda done, total: mailbox.report.remote(key, done, total))):
+        return _worker(kind, item, cache)
 
 
 class RayExecutor(Executor):
@@ -169,14 +257,37 @@ class RayExecutor(Executor):
             if callable(sigterm):  # ray.init replaces SIGTERM's handler with sys.exit: keep the caller's clean stop
                 signal.signal(signal.SIGTERM, sigterm)
         self.parallelism = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        self._remote = ray.remote(num_cpus=1, max_retries=0)(_worker)
+        self._remote = ray.remote(num_cpus=1, max_retries=0)(_ray_worker)
+        self._mailbox_actor: Any = None
+        self._maps = 0  # tells one map's reports from a late one of an earlier map's
 
-    def map(self, kind, items, cache):
+    POLL_S = 1.0
+    """With ``progress``: how long the driver waits for a result before it looks for reports, and how often, at
+    most, it asks the mailbox for them."""
+
+    def _mailbox(self) -> Any:
+        """The progress mailbox actor, started on first use; None if it cannot be (progress is best-effort)."""
+        if self._mailbox_actor is None:
+            try:
+                self._mailbox_actor = self._ray.remote(num_cpus=0, max_restarts=0)(_Mailbox).remote()
+            except Exception as e:  # noqa: BLE001 - best-effort: no live progress, the runs go on
+                warnings.warn(f"no live progress: its Ray actor did not start ({type(e).__name__}: {e})",
+                              RuntimeWarning, stacklevel=3)
+                self._mailbox_actor = False
+        return self._mailbox_actor or None
+
+    def map(self, kind, items, cache, progress=None):
         ray = self._ray
-        pending = {self._remote.remote(kind, item, str(cache)): item for item in items}
+        self._maps += 1
+        mailbox = self._mailbox() if progress and kind == "run" else None
+        pending = {self._remote.remote(kind, item, str(cache), mailbox, (self._maps, i)): item
+                   for i, item in enumerate(items)}
+        reports = _MailboxReader(ray, mailbox, self._maps, progress, self.POLL_S) if mailbox else None
         try:
             while pending:
-                ready, _ = ray.wait(list(pending), num_returns=1)
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=self.POLL_S if reports else None)
+                if reports:
+                    reports.poll()
                 for ref in ready:
                     item = pending.pop(ref)
                     try:
@@ -194,6 +305,38 @@ class RayExecutor(Executor):
     def close(self) -> None:
         if self._ray.is_initialized():
             self._ray.shutdown()
+
+
+class _MailboxReader:
+    """The driver's side of the mailbox: asks it for the latest reports every ``every_s`` seconds, without ever
+    waiting on it, and passes those of map ``map_id`` to ``progress``. A failed mailbox stops the reports only."""
+
+    def __init__(self, ray: Any, mailbox: Any, map_id: int, progress: ItemProgress, every_s: float):
+        self.ray, self.mailbox, self.map_id, self.every_s = ray, mailbox, map_id, every_s
+        self.progress = _best_effort(progress, "this stage")
+        self.asked: Any = None  # the drain call in flight
+        self.next_ask = 0.0
+
+    def poll(self) -> None:
+        ray = self.ray
+        if self.mailbox is None:
+            return
+        try:
+            if self.asked is not None:
+                answered, _ = ray.wait([self.asked], timeout=0)
+                if not answered:
+                    return
+                latest = ray.get(answered[0])
+                self.asked = None
+                for (map_id, index), (done, total) in sorted(latest.items()):
+                    if map_id == self.map_id:
+                        self.progress(index, done, total)
+            now = time.monotonic()
+            if now >= self.next_ask:
+                self.asked, self.next_ask = self.mailbox.drain.remote(), now + self.every_s
+        except Exception as e:  # noqa: BLE001 - best-effort: a dead mailbox must not fail the runs
+            warnings.warn(f"live progress stopped: {type(e).__name__}: {e}", RuntimeWarning, stacklevel=2)
+            self.mailbox = None
 
 
 ADDRESS_TIMEOUT_S = 10.0
@@ -258,7 +401,14 @@ def _describe(e: BaseException) -> str:
 
 @dataclass
 class Progress:
-    """What the driver reports after each finished item."""
+    """What the driver reports: after each finished item (``event`` "finished", ``label`` is the item's), and,
+    with ``run_protocol(live=True)``, while RL runs train (``event`` "update", ``label`` empty).
+
+    In the RL stage with live progress, ``active`` lists the runs training (the finished one excluded), ``rate``
+    is the stage's measured env steps per second, ``steps_done``/``steps_total`` its env steps, and ``eta_s``
+    the remaining steps at that rate (None until a rate is measured: ``irlbench.protocols.progress``). Elsewhere
+    ``eta_s`` is the elapsed time per finished item times the items left.
+    """
 
     stage: str
     done: int
@@ -267,17 +417,24 @@ class Progress:
     eta_s: float | None
     label: str
     error: str | None = None
+    event: str = "finished"
+    active: tuple[ActiveRun, ...] = ()
+    rate: float | None = None
+    steps_done: int | None = None
+    steps_total: int | None = None
 
     def line(self) -> str:
+        """A finished item's line (an update's is its ``status()``)."""
+        if self.event == "update":
+            return self.status()
         eta = "?" if self.eta_s is None else format_duration(self.eta_s)
         status = "FAILED: " + self.error.splitlines()[0] if self.error else "done"
         return (f"[{self.stage} {self.done}/{self.total}] {self.label} {status}; "
                 f"elapsed {format_duration(self.elapsed_s)}, ETA {eta}")
 
-
-def format_duration(s: float) -> str:
-    s = int(round(s))
-    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+    def status(self, width: int | None = None) -> str:
+        """The stage's live status: ``[run 3/12] 2 active: ... 4200/6000, ... | 512 env steps/s | ETA 4m10s``."""
+        return status_line(self.stage, self.done, self.total, self.active, self.rate, self.eta_s, width=width)
 
 
 @dataclass
@@ -337,7 +494,11 @@ def protocol_record(proto: Protocol, profile: str, expected_runs: int | None = N
                           budgets=budgets, presets=presets)
 
 
-def _check_folder(folder: Path, proto: Protocol, profile: str, allow_mixed: bool, expected_runs: int) -> None:
+def _check_folder(folder: Path, proto: Protocol, profile: str, allow_mixed: bool, expected_runs: int,
+                  engines: set[str] | None = None) -> None:
+    """Refuse a folder of another protocol version, or (``engines``) one holding runs of another RL engine."""
+    from irlbench.protocols.records import check_engines
+
     meta_path = folder / "protocol.json"
     record = protocol_record(proto, profile, expected_runs)
     if meta_path.exists():
@@ -349,6 +510,11 @@ def _check_folder(folder: Path, proto: Protocol, profile: str, allow_mixed: bool
                 f"(fingerprint {old.get('fingerprint')}), not of the current version {proto.version} "
                 f"({record.fingerprint}); runs: {', '.join(runs[:5])}{' ...' if len(runs) > 5 else ''}. "
                 "Use another --out, or pass --allow-mixed to add to them anyway. Nothing was changed.")
+    if engines:
+        try:
+            check_engines(folder, engines, allow_mixed)
+        except ConfigError as e:
+            raise ProtocolMismatchError(str(e)) from None
     record.save(folder)
 
 
@@ -402,7 +568,7 @@ def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | 
                  progress: Callable[[Progress], None] | None = None, allow_mixed: bool = False,
                  tasks: Iterable[str] = (), methods: Iterable[str] = (), reuse: bool = True, *,
                  seeds: Iterable[int] = (), rl: bool = True, measure: Iterable[str] = PROTOCOL_MEASURES,
-                 refit_missing: bool = False) -> RunSummary:
+                 refit_missing: bool = False, live: bool = False) -> RunSummary:
     """Run every unfinished RunSpec of ``proto`` at ``profile`` (or those on ``tasks``/``methods``/``seeds``),
     then the measurements of kinds ``measure`` their finished runs call for.
 
@@ -414,6 +580,10 @@ def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | 
 
     ``executor``: an Executor, or a function that starts one (called only if there is work; the caller closes
     what it returns); None starts a local Ray when there is work, and closes it.
+
+    ``progress`` hears each finished item (``Progress.event`` "finished"); with ``live``, also the RL runs' env
+    steps while they train (event "update", every couple of seconds: render them, e.g. with
+    ``irlbench.protocols.progress.ProgressPrinter``, rather than print each).
     """
     from irlbench.protocols.records import check_output_folder, check_records
 
@@ -424,7 +594,7 @@ def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | 
     grid = proto.expand(profile)
     runs = select_runs(grid, tasks, methods, seeds)
     folder = results_folder(out, proto.name, profile)
-    _check_folder(folder, proto, profile, allow_mixed, len(grid))
+    _check_folder(folder, proto, profile, allow_mixed, len(grid), {r.rl.backend for r in grid})
     run_dir = folder / "runs"
     todo = [r for r in runs if not (run_dir / f"{r.run_id}.json").exists()] if rl else []
     summary = RunSummary(proto.name, profile, folder, total=len(runs) if rl else 0,
@@ -456,7 +626,7 @@ def run_protocol(proto: Protocol, profile: str, out: Path, executor: Executor | 
                 if r.fit.key in failed_fits:
                     summary.failures.append((f"run: {r.label()}", "skipped: its reward model could not be made"))
             _stage(get_executor, "run", [r for r in todo if r.fit.key not in failed_fits], cache, report,
-                   lambda r: r.label(), summary, on_result=save)
+                   lambda r: r.label(), summary, on_result=save, live=live)
         # Measurements of what the selected runs produced (all selected runs when no RL is trained).
         finished = [r for r in runs if (run_dir / f"{r.run_id}.json").exists()] if rl else runs
         summary.measurements = plan_measurements(proto, profile, finished, tuple(measure))
@@ -521,21 +691,54 @@ def measure_stage(executor: Executor | Callable[[], Executor], specs: Sequence[M
 
 def _stage(executor: Executor | Callable[[], Executor], kind: str, items: list, cache: Path,
            report: Callable[[Progress], None], label: Callable[[Any], str], summary: RunSummary,
-           on_result: Callable | None = None) -> list:
-    """Runs one stage; returns the items that failed. ``executor`` may be a function that starts one."""
+           on_result: Callable | None = None, live: bool = False) -> list:
+    """Runs one stage; returns the items that failed. ``executor`` may be a function that starts one.
+
+    With ``live`` (the "run" stage only), the runs' env steps are followed on a ``RunBoard``, reported as they
+    arrive (event "update") and give the stage's ETA."""
     failed: list = []
     if not items:
         return failed
     if not isinstance(executor, Executor):
         executor = executor()
     t0 = time.perf_counter()
-    for done, (item, result, error) in enumerate(executor.map(kind, items, cache), start=1):
+    board = RunBoard([(label(r), r.rl.total_steps) for r in items]) if live and kind == "run" else None
+
+    def snapshot(done: int, event: str, item_label: str = "", error: str | None = None) -> Progress:
+        elapsed = time.perf_counter() - t0
+        if board is None:
+            return Progress(kind, done, len(items), elapsed, elapsed / done * (len(items) - done), item_label, error)
+        return Progress(kind, done, len(items), elapsed, board.eta_s(), item_label, error, event=event,
+                        active=tuple(board.active()), rate=board.rate(), steps_done=board.steps_done(),
+                        steps_total=sum(board.totals))
+
+    def on_steps(index: int, steps: int, total: int) -> None:
+        if board.update(index, steps, total):
+            report(snapshot(board.done, "update"))
+
+    results = (executor.map(kind, items, cache, progress=_best_effort(on_steps, "this stage"))
+               if board is not None and _takes_progress(executor) else executor.map(kind, items, cache))
+    index_of = {id(item): i for i, item in enumerate(items)}
+    for done, (item, result, error) in enumerate(results, start=1):
         if error is None and on_result:
             on_result(item, result)
         if error is not None:
             summary.failures.append((f"{kind}: {label(item)}", error))
             failed.append(item)
-        elapsed = time.perf_counter() - t0
-        eta = elapsed / done * (len(items) - done)
-        report(Progress(kind, done, len(items), elapsed, eta, label(item), error))
+        if board is not None:
+            index = index_of.get(id(item))
+            if index is None:  # an executor that yields copies: the first unfinished equal item
+                index = next((i for i, x in enumerate(items) if i not in board.finished and x == item), None)
+            if index is not None:
+                board.finish(index, ok=error is None)
+        report(snapshot(done, "finished", label(item), error))
     return failed
+
+
+def _takes_progress(executor: Executor) -> bool:
+    """Whether ``executor.map`` has a ``progress`` parameter (an executor written before it had none)."""
+    try:
+        params = inspect.signature(executor.map).parameters
+    except (TypeError, ValueError):
+        return False
+    return "progress" in params or any(p.kind is p.VAR_KEYWORD for p in params.values())

@@ -95,6 +95,6 @@ def test_failed_runs_end_with_the_command_that_retries_them(tmp_path, capsys, mo
     captured = capsys.readouterr()
     err = captured.err
     assert "1 runs finished" in captured.out  # the other seed's run is kept
-    assert "FAILED run: env_reward on toy/reach:point:standard seed 0:\n  RuntimeError: the run broke\n" in err
+    assert "FAILED run: env_reward on toy/reach:point:standard seed 0 (sbx):\n  RuntimeError: the run broke\n" in err
     assert f"1 failed; finished runs are kept. To retry the failed ones, rerun: irlbench {command} {proto} " \
            "--profile smoke --serial\n" in err

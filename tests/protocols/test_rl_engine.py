@@ -161,3 +161,16 @@ def test_sbx_exploration_keeps_sbx_s_own_actions():
 def test_every_builtin_settings_entry_builds():
     for name in SAC_SETTINGS:
         assert rl_config(name, total_steps=10, eval_every=10, eval_episodes=1).settings == name
+
+
+def test_results_of_another_engine_are_refused_unless_asked_for(tmp_path):
+    from irlbench.protocols.runner import ProtocolMismatchError, SerialExecutor, run_protocol
+
+    sb3 = load_protocol(write(tmp_path, TOY.replace("batch_size = 32", 'backend = "sb3"\nbatch_size = 32')))
+    summary = run_protocol(sb3, "smoke", tmp_path / "out", SerialExecutor(), measure=())
+    assert summary.finished == 1
+    sbx = load_protocol(write(tmp_path, TOY))  # same name and version, another engine
+    with pytest.raises(ProtocolMismatchError, match=r"holds runs of another RL engine \(1 of engine 'sb3'\); this "
+                                                    r"protocol runs sbx\..*--allow-mixed"):
+        run_protocol(sbx, "smoke", tmp_path / "out", SerialExecutor(), measure=(), rl=False)
+    run_protocol(sbx, "smoke", tmp_path / "out", SerialExecutor(), measure=(), rl=False, allow_mixed=True)
