@@ -275,17 +275,23 @@ def cmd_regress(args) -> int:
     import tempfile
 
     from irlbench.protocols.protocol import load_protocol
-    from irlbench.protocols.records import iter_results, read_protocol_record
+    from irlbench.protocols.records import engine_label, iter_results, read_protocol_record
     from irlbench.protocols.runner import RayExecutor, SerialExecutor, run_protocol
-    from irlbench.reports.regression import baseline_path, compare, read_baseline, write_baseline
+    from irlbench.reports.regression import (
+        baseline_path,
+        check_baseline_version,
+        compare,
+        read_baseline,
+        write_baseline,
+    )
     from irlbench.reports.tables import curves_frame, finals_frame
 
     proto = load_protocol(args.protocol)
     path = args.baseline or baseline_path(proto.name)
     if args.update_baseline:
         _output_folder(path.parent, "the baseline", "--baseline")
-    else:
-        read_baseline(path)  # a missing or corrupt baseline fails now, not after the runs
+    else:  # a missing, corrupt or outdated baseline fails now, not after the runs
+        check_baseline_version(read_baseline(path), proto.name, proto.version, proto.fingerprint(), path)
     _output_folder(args.out)
     # Always a fresh folder: cached demos, models or results would hide the change under test.
     out = Path(tempfile.mkdtemp(prefix="regress-", dir=args.out))
@@ -302,6 +308,8 @@ def cmd_regress(args) -> int:
     for what, err in summary.failures:
         print(f"FAILED {what}:\n  {err}", file=sys.stderr)
     finals = finals_frame(curves_frame(out, proto.name, args.profile))
+    engines = {r.run_id: engine_label(r.spec) for r in iter_results(out, proto.name, args.profile)}
+    finals["engine"] = finals.run_id.map(engines)
     if args.update_baseline:
         if summary.failures:
             print("not updating the baseline: some runs failed", file=sys.stderr)

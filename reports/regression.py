@@ -62,6 +62,7 @@ def write_baseline(proto: ProtocolRecord, profile: str, finals: pd.DataFrame, ve
     path = path or baseline_path(proto.name)
     path.parent.mkdir(parents=True, exist_ok=True)
     doc = {"protocol": proto.name, "version": proto.version, "fingerprint": proto.fingerprint, "profile": profile,
+           "engines": sorted(set(finals["engine"])) if "engine" in finals else [],
            "cells": cells(finals), "versions": versions}
     path.write_text(json.dumps(doc, indent=1) + "\n")
     return path
@@ -77,6 +78,19 @@ def read_baseline(path: Path) -> dict:
         raise CorruptFileError(f"baseline {path} is corrupt ({e}); rewrite it with `irlbench regress "
                                "--update-baseline` on a known-good tree") from e
     return doc
+
+
+def check_baseline_version(baseline: dict, name: str, version: int, fingerprint: str, path: Path) -> None:
+    """A baseline measured on another version of the protocol (another RL engine, say) does not gate this one.
+
+    Raises:
+        ConfigError: the versions differ; the message says how to measure a new baseline.
+    """
+    if baseline.get("fingerprint") not in (None, fingerprint):
+        engines = "; ".join(baseline.get("engines", [])) or "an earlier engine"
+        raise ConfigError(f"baseline {path} was measured on {name} version {baseline.get('version')} ({engines}); "
+                          f"the protocol is now version {version}: measure its baseline on a known-good tree with "
+                          "`irlbench regress --update-baseline` and commit it")
 
 
 def compare(baseline: dict, finals: pd.DataFrame, alpha: float = ALPHA, margin: float = MARGIN) -> GateResult:
