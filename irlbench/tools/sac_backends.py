@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from irlbench.protocols.records import engine_label, iter_results, write_json
@@ -34,12 +35,34 @@ def comparison(out: Path, profile: str = "small") -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def agreement(table: pd.DataFrame, a: str = "sbx", b: str = "sb3") -> pd.DataFrame:
-    """Per (task, step): is each backend's mean inside the other's 95 % interval?"""
-    wide = table.pivot_table(index=["task", "step"], columns="backend", values=["success", "ci_low", "ci_high"])
-    ok = ((wide["success"][a] >= wide["ci_low"][b]) & (wide["success"][a] <= wide["ci_high"][b])
-          & (wide["success"][b] >= wide["ci_low"][a]) & (wide["success"][b] <= wide["ci_high"][a]))
-    return ok.rename("within").reset_index()
+def difference_ci(a: np.ndarray, b: np.ndarray, n_boot: int = 4000, seed: int = 0) -> tuple[float, float]:
+    """95 % percentile-bootstrap interval of mean(a) - mean(b), seeds resampled within each backend."""
+    rng = np.random.default_rng(seed)
+    da = rng.choice(a, (n_boot, len(a))).mean(axis=1)
+    db = rng.choice(b, (n_boot, len(b))).mean(axis=1)
+    lo, hi = np.percentile(da - db, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def agreement(out: Path, profile: str = "small", a: str = "sbx", b: str = "sb3") -> pd.DataFrame:
+    """Per (task, step): each backend's mean inside the other's 95 % interval (``within``), and the 95 % interval
+    of the difference of the means (``diff_low``, ``diff_high``; ``same`` when it holds 0).
+
+    Step 0 is the untrained actor: its deterministic action comes from each library's own initialisation (JAX's
+    and torch's random streams differ), so it says nothing about learning and is left out of the verdict."""
+    curves = curves_frame(out, PROTOCOL, profile)
+    rows = []
+    for (task, step), g in curves.groupby(["task", "step"]):
+        va = g[g.backend == a].success.to_numpy()
+        vb = g[g.backend == b].success.to_numpy()
+        if not len(va) or not len(vb):
+            continue
+        (la, ha), (lb, hb) = bootstrap_ci(va), bootstrap_ci(vb)
+        lo, hi = difference_ci(va, vb)
+        rows.append({"task": task, "step": int(step), "within": bool(lb <= va.mean() <= hb and la <= vb.mean() <= ha),
+                     "diff": float(va.mean() - vb.mean()), "diff_low": lo, "diff_high": hi,
+                     "same": bool(lo <= 0 <= hi), "learning": int(step) > 0})
+    return pd.DataFrame(rows)
 
 
 def speeds(out: Path, profile: str = "small") -> pd.DataFrame:
@@ -77,7 +100,7 @@ def figure(table: pd.DataFrame, path: Path) -> list[Path]:
 
 def write_report(out: Path, folder: Path, profile: str = "small") -> Path:
     table = comparison(out, profile)
-    agree = agreement(table)
+    agree = agreement(out, profile)
     speed = speeds(out, profile)
     records = list(iter_results(out, PROTOCOL, profile))
     engines = sorted({engine_label(r.spec) for r in records})
@@ -92,21 +115,34 @@ def write_report(out: Path, folder: Path, profile: str = "small") -> Path:
         f"Protocol `{PROTOCOL}` at profile `{profile}`: {len(records)} runs, SAC on the env reward, the same "
         "settings on both backends, the same seeds, evaluation episodes and records. Engines:", "",
         *[f"- {e}" for e in engines], "",
-        "Success at each evaluation step: mean over seeds [95 % percentile-bootstrap interval]; *within* says "
-        "whether each backend's mean lies inside the other's interval at that step.", ""]
+        "Success at each evaluation step: mean over seeds [95 % percentile-bootstrap interval]. *within*: each "
+        "backend's mean lies inside the other's interval; *sbx - sb3*: the difference of the means and its 95 % "
+        "bootstrap interval (seeds resampled within each backend). The verdict asks, at every evaluation step "
+        "after step 0, that the difference's interval holds 0 (with 5 seeds an interval of one backend is "
+        "often a single point, 1.00 [1.00, 1.00], so *within* fails on any other mean; the difference interval "
+        "does not have that flaw). Step 0 is the untrained actor, whose deterministic action depends on each "
+        "library's random initialisation.", ""]
     for task in sorted(table.task.unique()):
         t = table[table.task == task]
-        a = agree[agree.task == task].set_index("step")["within"]
-        lines += [f"## {task}", "", "| env steps | sbx | sb3 | within |", "|---|---|---|---|"]
+        a = agree[agree.task == task].set_index("step")
+        lines += [f"## {task}", "", "| env steps | sbx | sb3 | within | sbx - sb3 [95 % CI] |", "|---|---|---|---|---|"]
         for step in sorted(t.step.unique()):
             cells = []
             for backend in ("sbx", "sb3"):
                 r = t[(t.step == step) & (t.backend == backend)]
                 cells.append("—" if r.empty else f"{r.success.iloc[0]:.2f} [{r.ci_low.iloc[0]:.2f}, "
                              f"{r.ci_high.iloc[0]:.2f}] (n={r.seeds.iloc[0]})")
-            lines.append(f"| {step} | {cells[0]} | {cells[1]} | {'yes' if a.get(step, False) else 'no'} |")
-        n_ok, n_all = int(a.sum()), len(a)
-        lines += ["", f"Within each other's interval at {n_ok} of {n_all} evaluation steps.", ""]
+            if step in a.index:
+                d = a.loc[step]
+                extra = (f"{'yes' if d.within else 'no'} | {d['diff']:+.2f} [{d.diff_low:+.2f}, {d.diff_high:+.2f}]"
+                         f"{'' if d.same else ' **differ**'}")
+            else:
+                extra = "— | —"
+            lines.append(f"| {step} | {cells[0]} | {cells[1]} | {extra} |")
+        learned = a[a.learning] if len(a) else a
+        lines += ["", f"After step 0: the difference's interval holds 0 at {int(learned.same.sum()) if len(a) else 0} "
+                  f"of {len(learned)} evaluation steps; each mean is within the other's interval at "
+                  f"{int(learned.within.sum()) if len(a) else 0}.", ""]
     lines += ["## Speed", "",
               "Median env steps/s of the runs above (RL time without evaluation; two runs at a time on the 2-core "
               "machine, beside other work, so these are the grid's own speeds, not a benchmark: "
@@ -114,11 +150,15 @@ def write_report(out: Path, folder: Path, profile: str = "small") -> Path:
               "alone).", "", "| task | backend | env steps/s | RL seconds |", "|---|---|---|---|"]
     for _, r in speed.iterrows():
         lines.append(f"| {r.task} | {r.backend} | {r.env_steps_per_s:.0f} | {r.rl_s:.0f} |")
-    both = agree["within"].all() if len(agree) else False
+    learned = agree[agree.learning] if len(agree) else agree
+    complete = len(records) == 2 * len({(r.spec["task"], r.spec["seed"]) for r in records})
+    same = bool(len(learned)) and bool(learned.same.all())
     lines += ["", "## Verdict", "",
-              ("Both backends learn alike by this criterion (each mean within the other's 95 % interval at every "
-               "evaluation step, on both tasks)" if both else
-               f"The backends differ at {int((~agree['within']).sum())} of {len(agree)} evaluation steps"),
+              ("Both backends learn alike by this criterion: after step 0 the difference's 95 % interval holds 0 at "
+               "every evaluation step, on both tasks." if same else
+               f"The backends differ at {int((~learned.same).sum())} of {len(learned)} evaluation steps after "
+               "step 0 (the difference's 95 % interval excludes 0)."),
+              "" if complete else "\nIncomplete: not every (task, seed) has runs of both backends yet.",
               "", "Figure: [PNG](sac-backends.png), [PDF](sac-backends.pdf); data: `sac-backends.json`.", ""]
     path = folder / "sac-backends.md"
     path.write_text("\n".join(lines))
