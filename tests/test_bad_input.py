@@ -194,7 +194,8 @@ CASES = [
          lambda ws: (ws / "old.json").write_text('{"fingerprint": "0123", "version": 1, "cells": {}, "engines": '
                                                  '["sb3, settings sb3-defaults"]}') and [
              "regress", "--protocol", str(ws / "toy.toml"), "--serial", "--baseline", str(ws / "old.json"),
-             "--out", str(ws / "regress")], ("old.json", "version 1 (sb3, settings sb3-defaults)", "--update-baseline")),
+             "--out", str(ws / "regress")],
+         ("old.json", "version 1 (sb3, settings sb3-defaults)", "--update-baseline")),
     Case("regress-baseline-corrupt",
          lambda ws: ["regress", "--protocol", str(ws / "toy.toml"), "--serial", "--baseline", str(ws / "a-file"),
                      "--out", str(ws / "regress")], ("a-file", "is corrupt", "--update-baseline")),
