@@ -81,7 +81,7 @@ class EmbeddingRewardModel(RewardModel):
     def __init__(self, config: Any, meta: dict | None = None):
         super().__init__(config, meta)
         self.device = torch.device("cpu")
-        self.net: nn.Module = self.build_net()
+        self.net: nn.Module = self.build_net().eval()  # inference by default; fits switch it to train()
         self.goal = torch.zeros(self.embedding_size)
         self.scale = 1.0
 
@@ -129,15 +129,17 @@ class EmbeddingRewardModel(RewardModel):
             (B, E) float32.
         """
         was_training = self.net.training
-        self.net.eval()
+        if was_training:  # toggling walks every module: about half of a small net's call at RL time
+            self.net.eval()
         out = []
         try:
-            with torch.no_grad():
+            with torch.inference_mode():
                 for start in range(0, len(batch), self.chunk_size):
                     chunk = slice_batch(batch, start, start + self.chunk_size)
                     out.append(self.encode(self.preprocess(chunk)).float().cpu())
         finally:
-            self.net.train(was_training)
+            if was_training:
+                self.net.train()
         if not out:
             return np.zeros((0, self.embedding_size), np.float32)
         embs = torch.cat(out).numpy()

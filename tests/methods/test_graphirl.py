@@ -234,3 +234,19 @@ def test_truncated_weights_are_a_corrupt_file_error(fitted_graphirl: GraphIRLMod
 def test_missing_meta_is_a_corrupt_file_error() -> None:
     with pytest.raises(CorruptFileError, match="needs meta num_objects and feature_dim"):
         GraphIRLModel(GraphIRLConfig(), meta={})
+
+
+def test_embedding_is_the_eval_mode_net_and_keeps_the_nets_mode(fitted_graphirl: GraphIRLModel) -> None:
+    """A model is in eval mode unless a fit trains it (RL scores one observation per step, so embed must not
+    toggle modes each call); embedding a net left in train mode gives the eval-mode result and restores it."""
+    import copy
+
+    model = copy.deepcopy(fitted_graphirl)
+    boxes = np.array([[[0.1, 0.1, 0.3, 0.3], [0.5, 0.5, 0.7, 0.8]]], np.float32)[:, :model.num_objects]
+    assert not model.net.training
+    in_eval = model.embed(ObsBatch(boxes=boxes))
+    model.net.train()
+    np.testing.assert_array_equal(model.embed(ObsBatch(boxes=boxes)), in_eval)
+    assert model.net.training
+    fresh = type(model)(model.config, model.meta)
+    assert not fresh.net.training
