@@ -65,6 +65,26 @@ def agreement(out: Path, profile: str = "small", a: str = "sbx", b: str = "sb3")
     return pd.DataFrame(rows)
 
 
+def whole_curve(out: Path, profile: str = "small", a: str = "sbx", b: str = "sb3") -> pd.DataFrame:
+    """Per task: one number per run for the whole curve, so one test per task instead of one per step: the mean
+    success over the evaluation steps after step 0 (the area under the curve), and the final success; each
+    with the 95 % interval of the difference of the backends' means."""
+    curves = curves_frame(out, PROTOCOL, profile)
+    curves = curves[curves.step > 0]
+    per_run = curves.groupby(["task", "backend", "seed"]).agg(
+        auc=("success", "mean"), final=("success", lambda v: v.iloc[-1])).reset_index()
+    rows = []
+    for task, g in per_run.groupby("task"):
+        for measure in ("auc", "final"):
+            va, vb = (g[g.backend == k][measure].to_numpy() for k in (a, b))
+            if not len(va) or not len(vb):
+                continue
+            lo, hi = difference_ci(va, vb)
+            rows.append({"task": task, "measure": measure, a: float(va.mean()), b: float(vb.mean()),
+                         "diff_low": lo, "diff_high": hi, "same": bool(lo <= 0 <= hi)})
+    return pd.DataFrame(rows)
+
+
 def speeds(out: Path, profile: str = "small") -> pd.DataFrame:
     rows = [{"task": r.spec["task"], "backend": str(r.spec["rl"].get("backend", "sb3")),
              "env_steps_per_s": r.timings["env_steps_per_s"], "rl_s": r.timings["rl_s"]}
@@ -98,6 +118,14 @@ def figure(table: pd.DataFrame, path: Path) -> list[Path]:
     return paths
 
 
+def _default_backend() -> str:
+    import dataclasses
+
+    from irlbench.protocols.spec import RLConfig
+
+    return next(f.default for f in dataclasses.fields(RLConfig) if f.name == "backend")
+
+
 def write_report(out: Path, folder: Path, profile: str = "small") -> Path:
     table = comparison(out, profile)
     agree = agreement(out, profile)
@@ -108,6 +136,7 @@ def write_report(out: Path, folder: Path, profile: str = "small") -> Path:
     figure(table, folder / "sac-backends")
     write_json(folder / "sac-backends.json", {"profile": profile, "runs": len(records), "engines": engines,
                                               "curve": table.to_dict("records"),
+                                              "whole_curve": whole_curve(out, profile).to_dict("records"),
                                               "within": agree.to_dict("records"),
                                               "speed": speed.to_dict("records")})
     lines = [
@@ -150,6 +179,17 @@ def write_report(out: Path, folder: Path, profile: str = "small") -> Path:
               "alone).", "", "| task | backend | env steps/s | RL seconds |", "|---|---|---|---|"]
     for _, r in speed.iterrows():
         lines.append(f"| {r.task} | {r.backend} | {r.env_steps_per_s:.0f} | {r.rl_s:.0f} |")
+    whole = whole_curve(out, profile)
+    lines += ["## The whole curve, one test per task", "",
+              "Per run, the mean success over the evaluation steps after step 0 (*auc*) and the last one (*final*); "
+              "the 95 % bootstrap interval of the difference of the backends' means. One test per task and measure "
+              "instead of one per step (20 per-step intervals at 95 % give about one that excludes 0 by chance "
+              "when nothing differs).", "", "| task | measure | sbx | sb3 | sbx - sb3 [95 % CI] |",
+              "|---|---|---|---|---|"]
+    for _, w in whole.iterrows():
+        lines.append(f"| {w.task} | {w.measure} | {w.sbx:.2f} | {w.sb3:.2f} | {w.sbx - w.sb3:+.2f} "
+                     f"[{w.diff_low:+.2f}, {w.diff_high:+.2f}]{'' if w.same else ' **differ**'} |")
+    lines.append("")
     learned = agree[agree.learning] if len(agree) else agree
     complete = len(records) == 2 * len({(r.spec["task"], r.spec["seed"]) for r in records})
     same = bool(len(learned)) and bool(learned.same.all())
@@ -157,8 +197,16 @@ def write_report(out: Path, folder: Path, profile: str = "small") -> Path:
               ("Both backends learn alike by this criterion: after step 0 the difference's 95 % interval holds 0 at "
                "every evaluation step, on both tasks." if same else
                f"The backends differ at {int((~learned.same).sum())} of {len(learned)} evaluation steps after "
-               "step 0 (the difference's 95 % interval excludes 0)."),
+               "step 0 (the difference's 95 % interval excludes 0)") + (
+              "; over the whole curve (auc) and at the end (final) the difference's interval holds 0 on every "
+              "task." if len(whole) and whole.same.all() else
+              f"; over the whole curve or at the end they differ on {int((~whole.same).sum())} of {len(whole)} "
+              "task measures." if len(whole) else ""),
               "" if complete else "\nIncomplete: not every (task, seed) has runs of both backends yet.",
+              "", f"The harness's default backend (`RLConfig.backend`): `{_default_backend()}`. Set before these "
+              "runs was the issue's criterion, each mean within the other's interval at every step (the *within* "
+              "column); the difference interval and the whole-curve test were chosen after seeing the first "
+              "runs (single-point intervals at 1.00 on Reach; 20 steps compared), so read them as such.",
               "", "Figure: [PNG](sac-backends.png), [PDF](sac-backends.pdf); data: `sac-backends.json`.", ""]
     path = folder / "sac-backends.md"
     path.write_text("\n".join(lines))
