@@ -75,7 +75,7 @@ def test_sac_engine_speed_and_learned_reward_overhead():
 
 
 WORKER = """
-import json, resource, sys, torch
+import json, sys, torch
 torch.set_num_threads(1)
 from irlbench.methods.env_reward import EnvRewardConfig, EnvRewardModel
 from irlbench.protocols.rl import train_sac
@@ -84,7 +84,9 @@ from irlbench.tasks import get_task
 task = get_task("xarm/reach"); spec = task.resolve("xarm/reach")
 rl = rl_config("sacv2", backend=sys.argv[1], total_steps=2000, eval_every=2000, eval_episodes=2)
 train_sac(lambda: task.make_env(spec), EnvRewardModel(EnvRewardConfig()), rl, seed=0)
-print(json.dumps({"max_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+# VmHWM: this process's peak resident memory (ru_maxrss would carry the parent's peak across fork and exec)
+hwm_kib = int(open("/proc/self/status").read().split("VmHWM:")[1].split()[0])
+print(json.dumps({"max_rss_mib": hwm_kib / 1024, "jax": "jax" in sys.modules}))
 """
 
 
@@ -93,7 +95,9 @@ def test_worker_memory_per_backend():
     peak = {}
     for backend in ("sbx", "sb3"):
         out = subprocess.run([sys.executable, "-c", WORKER, backend], capture_output=True, text=True, check=True)
-        peak[backend] = json.loads(out.stdout.strip().splitlines()[-1])["max_rss_mib"]
+        doc = json.loads(out.stdout.strip().splitlines()[-1])
+        assert doc["jax"] == (backend == "sbx")  # the torch backend never loads JAX
+        peak[backend] = doc["max_rss_mib"]
     print(f"\npeak memory of one worker process running a Reach run: sbx {peak['sbx']:.0f} MiB, "
           f"sb3 {peak['sb3']:.0f} MiB")
     assert peak["sbx"] < 4096 and peak["sb3"] < 4096
