@@ -6,8 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -15,6 +13,7 @@ import pytest
 import irlbench.cli
 from irlbench.cli import main
 from tests.protocols.test_protocol import write
+from tests.sigterm import DUMPS, sigterm_after_fit
 from tests.toy_task import toy_protocol
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,30 +30,12 @@ def test_sigterm_during_a_run_stops_cleanly_with_the_command_to_resume(tmp_path)
     env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1", "PYTHONPATH": path}
     proc = subprocess.Popen([sys.executable, "-c", DRIVER, "run", str(proto), "--serial", "--out", str(out)],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    watchdog = threading.Timer(120, proc.kill)  # a driver that ignores SIGTERM must not hang the test run
-    watchdog.start()
-    try:
-        lines = []
-        for line in proc.stderr:  # the fit stage's progress line: the run has started
-            lines.append(line)
-            if line.startswith("[fit 1/1]"):
-                break
-        assert lines and lines[-1].startswith("[fit 1/1]"), "".join(lines)
-        time.sleep(1.0)
-        t0 = time.monotonic()
-        proc.send_signal(signal.SIGTERM)
-        stdout, stderr = proc.communicate(timeout=60)
-        stopped_s = time.monotonic() - t0
-    finally:
-        watchdog.cancel()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    stdout, stderr, stopped_s = sigterm_after_fit(proc, watchdog_s=120)
     assert proc.returncode == 143, (proc.returncode, stderr)
     assert stopped_s < 30
     assert "irlbench: terminated (SIGTERM); finished runs are kept" in stderr
     assert f"rerun: irlbench run {proto} --profile smoke --out '{out}' --serial" in stderr
-    for dump in ("Fatal Python error", "most recent call first", "Traceback", "*** SIGTERM received"):
+    for dump in DUMPS:
         assert dump not in stderr, stderr
     assert not list((out / "toy" / "smoke" / "runs").glob("*.json"))  # the interrupted run left no record
 

@@ -10,7 +10,6 @@ import socket
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -20,6 +19,7 @@ import pytest
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import RayExecutor, run_protocol
 from irlbench.tasks.errors import ConfigError
+from tests.sigterm import DUMPS, sigterm_after_fit
 from tests.toy_task import toy_protocol
 
 from .test_protocol import write
@@ -239,27 +239,11 @@ def test_sigterm_to_a_ray_run_stops_cleanly_and_shuts_its_ray_down(ray_tmpdir, t
     env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([sys.executable, "-c", DRIVER, "run", str(proto), "--workers", "1", "--out", str(out)],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    watchdog = threading.Timer(150, proc.kill)  # a driver that ignores SIGTERM must not hang the test run
-    watchdog.start()
-    try:
-        lines = []
-        for line in proc.stderr:  # the fit stage's progress line: the run has started on Ray
-            lines.append(line)
-            if line.startswith("[fit 1/1]"):
-                break
-        assert lines and lines[-1].startswith("[fit 1/1]"), "".join(lines)
-        time.sleep(1.0)
-        proc.send_signal(signal.SIGTERM)
-        _, stderr = proc.communicate(timeout=60)
-    finally:
-        watchdog.cancel()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    _, stderr, _ = sigterm_after_fit(proc, watchdog_s=150)
     assert proc.returncode == 143, (proc.returncode, stderr)
     assert "irlbench: terminated (SIGTERM); finished runs are kept" in stderr
     assert f"rerun: irlbench run {proto} --profile smoke --out {out} --workers 1" in stderr
-    for dump in ("Fatal Python error", "most recent call first", "Traceback", "*** SIGTERM received"):
+    for dump in DUMPS:
         assert dump not in stderr, stderr
     time.sleep(2.0)
     assert not ray_pids(str(ray_tmpdir)), "the driver left Ray processes running"
