@@ -212,6 +212,53 @@ class SpatialInteractionEncoder(nn.Module):
         return self.affector(e).mean(dim=1)
 
 
+class NumpyEncoder:
+    """The Spatial Interaction Encoder's forward in numpy, from a snapshot of a net's weights.
+
+    For the few observations of an RL step, where torch's per-operation overhead is most of the cost (a call on
+    one observation: ~270 us in torch, ~60 us here, one thread): the N self blocks run as one batched product.
+    The same arithmetic in float32; products round differently, so embeddings agree with the torch forward to
+    about 1e-6, not bit for bit (``tests/methods/test_graphirl.py``).
+    """
+
+    def __init__(self, net: SpatialInteractionEncoder):
+        p = {k: v.detach().cpu().numpy() for k, v in net.state_dict().items()}
+
+        def block(names: list[str]) -> tuple[np.ndarray, ...]:  # (in, out) weights, stacked over ``names``
+            return tuple(np.stack([p[f"{n}.{k}"].T if k.endswith("weight") else p[f"{n}.{k}"][None] for n in names])
+                         for k in ("l1.weight", "l1.bias", "l2.weight", "l2.bias"))
+
+        self.n = net.num_objects
+        self.self_blocks = block([f"self_blocks.{i}" for i in range(self.n)])  # (N, F, E), (N, 1, E), ...
+        self.relation = tuple(w[0] for w in block(["relation"]))
+        self.affector = tuple(w[0] for w in block(["affector"]))
+        self.senders, self.receivers = net.senders.cpu().numpy(), net.receivers.cpu().numpy()
+        # torch.where(~eye) lists the ordered pairs sender by sender, N - 1 each: the sum over a node's pairs
+        # is a sum over one axis of the (B, N, N - 1, E) relations.
+        assert (self.senders == np.repeat(np.arange(self.n), self.n - 1)).all()
+
+    @staticmethod
+    def _block(w: tuple[np.ndarray, ...], x: np.ndarray) -> np.ndarray:
+        u = np.maximum(x @ w[0] + w[1], 0)
+        return u @ w[2] + w[3] + u
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """(B, N, F) float32 node features -> (B, E) float32 embeddings."""
+        s = self._block(self.self_blocks, x.transpose(1, 0, 2)).transpose(1, 0, 2)  # (B, N, E)
+        r = self._block(self.relation, np.concatenate([x[:, self.senders], x[:, self.receivers]], axis=-1))
+        e = s + r.reshape(len(x), self.n, self.n - 1, -1).sum(axis=2)
+        return self._block(self.affector, e).mean(axis=1)
+
+
+def box_features_np(boxes: np.ndarray, centroid_distances: bool = True) -> np.ndarray:
+    """``box_features`` in numpy, for ``NumpyEncoder``: (B, N, 4) float32 -> (B, N, F) float32."""
+    if not centroid_distances:
+        return boxes
+    centroids = (boxes[..., :2] + boxes[..., 2:]) / 2
+    diff = centroids[..., :, None, :] - centroids[..., None, :, :]
+    return np.concatenate([boxes, np.sqrt((diff * diff).sum(-1))], axis=-1)
+
+
 # --- the reward model -----------------------------------------------------------------------------
 
 
@@ -249,6 +296,33 @@ class GraphIRLModel(EmbeddingRewardModel):
         check_boxes(boxes, self.num_objects)
         x = torch.as_tensor(boxes, dtype=torch.float32, device=self.device)
         return box_features(x, self.config.centroid_distances)
+
+    NUMPY_MAX_BATCH = 64
+    """``rewards`` on at most this many observations runs ``NumpyEncoder`` (an RL step's batch); larger batches
+    (offline checks, goal setting, reports) and every fit run the torch net."""
+
+    def rewards(self, batch: ObsBatch) -> np.ndarray:
+        if not 0 < len(batch) <= self.NUMPY_MAX_BATCH or self.device.type != "cpu" or self.net.training:
+            return super().rewards(batch)
+        boxes = np.asarray(batch.require("boxes", self.method), dtype=np.float32)
+        check_boxes(boxes, self.num_objects)
+        z = self._numpy_encoder()(box_features_np(boxes, self.config.centroid_distances))
+        if self.config.normalize_embeddings:  # as nn.functional.normalize
+            z = z / np.maximum(np.sqrt((z * z).sum(-1, keepdims=True)), 1e-12)
+        d = z - self.goal.numpy()
+        return (-self.scale * np.sqrt((d * d).sum(-1))).astype(np.float32)
+
+    def _numpy_encoder(self) -> NumpyEncoder:
+        """The numpy snapshot of the net, taken again whenever a weight changed (an optimizer step or a load
+        bumps each changed tensor's version counter)."""
+        cached = getattr(self, "_numpy_cache", None)
+        if cached is None or cached[0] is not self.net:
+            cached = (self.net, list(self.net.parameters()), None, None)
+        versions = [t._version for t in cached[1]]
+        if cached[2] != versions:
+            cached = (cached[0], cached[1], versions, NumpyEncoder(self.net))
+        self._numpy_cache = cached
+        return cached[3]
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """Node features (..., N, F) → embeddings (..., E)."""

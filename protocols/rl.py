@@ -20,6 +20,7 @@ are not the paper's metric; they tell methods apart at budgets that leave every 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Callable
@@ -183,15 +184,38 @@ ONE_THREAD_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_thread
 """XLA's flags for one compute thread on the CPU (a Ray task has one core; torch gets ``set_num_threads(1)``)."""
 
 
-def _sbx_sac() -> type:
-    """SBX's SAC class, imported with XLA on one thread (the flags count only before JAX starts)."""
+def _start_jax_on_one_core() -> None:
+    """Start JAX's CPU client so that a worker uses one core, as a Ray task of one CPU is given.
+
+    XLA's flags only count before JAX starts; its CPU client sizes its thread pools from the cores the process
+    may run on at that moment, so it starts with the process's affinity narrowed to one core (restored at once:
+    the process is not pinned). Dispatch is synchronous, so each update runs on the calling thread: with
+    asynchronous dispatch the env loop and the update ran on two threads that hand the parameters back and
+    forth, which cost 20-30 % of the env steps/s and took 1.25 cores (measured on xArm Reach, 2 cores).
+    """
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_cpu_multi_thread_eigen" not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} {ONE_THREAD_XLA}".strip()
+    allowed = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    if allowed and len(allowed) > 1:
+        os.sched_setaffinity(0, {min(allowed)})
+    try:
+        import jax
+
+        jax.config.update("jax_cpu_enable_async_dispatch", False)
+        jax.devices("cpu")  # starts the client (and its pools) now
+    finally:
+        if allowed and len(allowed) > 1:
+            os.sched_setaffinity(0, allowed)
+
+
+def _sbx_sac() -> type:
+    """SBX's SAC class, with JAX started on one core (``_start_jax_on_one_core``)."""
     global _SBX_SAC
     if _SBX_SAC is not None:
         return _SBX_SAC
     try:
+        _start_jax_on_one_core()  # before sbx's imports can start JAX
         import sbx  # noqa: F401
     except ImportError as e:
         raise ConfigError(f"rl.backend = 'sbx' needs the sbx-rl package (JAX's SAC): pip install sbx-rl, or set "
@@ -248,12 +272,23 @@ def _sbx_reference_sac() -> type:
 
     class _Policy(SACPolicy):
         """SBX's SAC policy, with the exploration step's key split and sample in one jitted call (SBX makes
-        two dispatches): the same actions from the same keys, about 20% more env steps/s on xArm Reach."""
+        two dispatches): the same actions from the same keys, about 20% more env steps/s on xArm Reach. Its
+        train states share their functions with every earlier agent of the same networks (``_shared``)."""
+
+        def build(self, key: Any, lr_schedule: Any, qf_learning_rate: float) -> Any:
+            key = super().build(key, lr_schedule, qf_learning_rate)
+            tx_key = (self.optimizer_class, repr(sorted(self.optimizer_kwargs.items())))
+            self.actor_state = _shared(self.actor_state, ("actor", lr_schedule(1), *tx_key))
+            self.qf_state = _shared(self.qf_state, ("qf", qf_learning_rate, *tx_key))
+            return key
 
         def _predict(self, observation: Any, deterministic: bool = False) -> Any:
             if deterministic or self.use_sde:
                 return super()._predict(observation, deterministic=deterministic)
-            action, self.key, self.noise_key = sample(self.actor_state, observation, self.key)
+            # The keys are plain attributes: set them past torch's Module.__setattr__ (SB3 policies are torch
+            # modules), which costs more than the jitted call's dispatch.
+            action, self.__dict__["key"], self.__dict__["noise_key"] = sample(self.actor_state, observation,
+                                                                              self.key)
             return action
 
     class _SBXSAC(sbx.SAC):
@@ -271,13 +306,59 @@ def _sbx_reference_sac() -> type:
                 self.ent_coef_state = TrainState.create(
                     apply_fn=self.ent_coef.apply, params=self.ent_coef_state.params,
                     tx=optax.adam(learning_rate=_temperature_lr(self, self._rl), b1=self._rl.ent_beta1))
+                self.ent_coef_state = _shared(self.ent_coef_state, ("temperature", _temperature_lr(self, self._rl),
+                                                                    self._rl.ent_beta1))
+            else:
+                self.ent_coef_state = _shared(self.ent_coef_state, ("temperature", float(self.lr_schedule(1)), 0.9))
 
         def train(self, gradient_steps: int, batch_size: int) -> None:
+            """SBX's ``train`` without what costs more than the math on a small MLP: the batch goes from the
+            replay buffer's arrays to the jitted update as numpy (SBX goes through torch tensors), and nothing
+            waits for the losses (SBX logs four, each a sync). The rates are constant (``RLConfig``), so the
+            per-call learning-rate update SBX makes is a no-op, and its parameter resets are off."""
             if self._burst:
                 gradient_steps, self._burst = self._burst, 0
-            super().train(gradient_steps=gradient_steps, batch_size=batch_size)
+            data = _replay_sample(self.replay_buffer, batch_size * gradient_steps, self.gamma)
+            (self.policy.qf_state, self.policy.actor_state, self.ent_coef_state, self.key, _) = self._train(
+                self.tau, self.target_entropy, gradient_steps, data, self.policy_delay,
+                (self._n_updates + 1) % self.policy_delay, self.policy.qf_state, self.policy.actor_state,
+                self.ent_coef_state, self.key)
+            self._n_updates += gradient_steps
 
     return _SBXSAC
+
+
+_SHARED_FNS: dict[tuple, tuple[Any, Any]] = {}
+
+
+def _shared(state: Any, tx_key: tuple) -> Any:
+    """``state`` with the network function and optimizer of the first agent built with the same network and
+    optimizer settings in this process.
+
+    A flax train state carries both as static fields, so JAX's compilation caches key on them: each new agent's
+    own bound method and optax closures made SBX trace and compile every jitted function again (1 to 5 s per
+    run, most of a short one). The shared ones compute the same thing: the network module's fields and the
+    optimizer's construction arguments are the key.
+    """
+    module = state.apply_fn.__self__
+    fields = tuple((f.name, repr(getattr(module, f.name))) for f in dataclasses.fields(module)
+                   if f.name not in ("parent", "name"))
+    apply_fn, tx = _SHARED_FNS.setdefault((type(module), fields, repr(tx_key)), (state.apply_fn, state.tx))
+    return state.replace(apply_fn=apply_fn, tx=tx)
+
+
+def _replay_sample(buffer: Any, n: int, gamma: float) -> Any:
+    """``n`` transitions drawn exactly as stable-baselines3's ``ReplayBuffer.sample`` draws them (the same two
+    ``np.random`` draws, no observation normalisation: SBX's SAC has none here), as SBX's numpy batch."""
+    from sbx.common.type_aliases import ReplayBufferSamplesNp
+
+    assert not buffer.optimize_memory_usage, "a buffer of one array for obs and next obs samples differently"
+    idx = np.random.randint(0, buffer.buffer_size if buffer.full else buffer.pos, size=n)
+    env = np.random.randint(0, high=buffer.n_envs, size=(n,))
+    return ReplayBufferSamplesNp(
+        buffer.observations[idx, env, :], buffer.actions[idx, env, :], buffer.next_observations[idx, env, :],
+        buffer.dones[idx, env] * (1 - buffer.timeouts[idx, env]), buffer.rewards[idx, env],
+        np.full((n,), gamma, dtype=np.float32))
 
 
 def make_sac(rl: RLConfig, env: VecEnv, seed: int) -> Any:

@@ -16,10 +16,13 @@ from irlbench.methods.graphirl import (
     GraphIRLConfig,
     GraphIRLLearner,
     GraphIRLModel,
+    NumpyEncoder,
     SpatialInteractionEncoder,
     augment_boxes,
     box_features,
+    box_features_np,
 )
+from irlbench.methods.nets.goal_reward import EmbeddingRewardModel
 from irlbench.tasks.demos import DemoSet
 from irlbench.tasks.errors import ConfigError, CorruptFileError, ShapeError
 
@@ -250,3 +253,49 @@ def test_embedding_is_the_eval_mode_net_and_keeps_the_nets_mode(fitted_graphirl:
     assert model.net.training
     fresh = type(model)(model.config, model.meta)
     assert not fresh.net.training
+
+
+# --- the numpy path of an RL step -----------------------------------------------------------------
+
+
+def torch_rewards(model: GraphIRLModel, batch: ObsBatch) -> np.ndarray:
+    return EmbeddingRewardModel.rewards(model, batch)
+
+
+@pytest.mark.parametrize("num_objects,normalize", [(2, False), (3, False), (4, True)])
+def test_numpy_path_matches_the_torch_net(num_objects: int, normalize: bool) -> None:
+    """An RL step's few observations go through NumpyEncoder; it agrees with the torch forward."""
+    config = dataclasses.replace(GraphIRLConfig(embedding_size=32), normalize_embeddings=normalize)
+    model = GraphIRLModel(config, meta={"num_objects": num_objects, "feature_dim": 4 + num_objects})
+    model.goal, model.scale = torch.randn(32) * 0.1, 0.7
+    rng = np.random.default_rng(num_objects)
+    corners = rng.uniform(0, 1, (200, num_objects, 2, 2)).astype(np.float32)
+    boxes = np.concatenate([corners.min(2), corners.max(2)], axis=-1)  # (B, N, 4): x1, y1 <= x2, y2
+    for size in (1, 2, 7, GraphIRLModel.NUMPY_MAX_BATCH):
+        batch = ObsBatch(boxes=boxes[:size])
+        fast, reference = model.rewards(batch), torch_rewards(model, batch)
+        assert fast.dtype == np.float32 and fast.shape == (size,)
+        np.testing.assert_allclose(fast, reference, rtol=1e-5, atol=1e-6)
+    with torch.no_grad():
+        net_out = model.net(box_features(torch.from_numpy(boxes))).numpy()
+    np.testing.assert_allclose(NumpyEncoder(model.net)(box_features_np(boxes)), net_out, rtol=1e-5, atol=1e-6)
+
+
+def test_numpy_path_follows_the_weights_after_a_step_or_a_load(fitted_graphirl: GraphIRLModel, heldout_demos: DemoSet,
+                                                               tmp_path: Path) -> None:
+    fitted_graphirl.save(tmp_path / "m")
+    model = load_model(tmp_path / "m", method="graphirl")
+    batch = ObsBatch(boxes=all_boxes(heldout_demos).boxes[:5])
+    before = model.rewards(batch)
+    with torch.no_grad():  # an in-place change, as an optimizer step makes
+        model.net.affector.l2.bias.add_(0.5)
+    after = model.rewards(batch)
+    assert not np.allclose(before, after)
+    np.testing.assert_allclose(after, torch_rewards(model, batch), rtol=1e-5, atol=1e-6)
+    model.load_tensors(fitted_graphirl.tensors())  # a load copies into the same tensors
+    np.testing.assert_allclose(model.rewards(batch), before, rtol=1e-6)
+    model.net.train()  # a net left training (a fit in progress) is scored by the torch path
+    np.testing.assert_array_equal(model.rewards(batch), torch_rewards(model, batch))
+    model.net.eval()
+    with pytest.raises(ShapeError, match=r"expects boxes of shape \(B, 2, 4\)"):
+        model.rewards(ObsBatch(boxes=np.zeros((1, 3, 4), np.float32)))

@@ -3,6 +3,7 @@ burst, protocol files that choose them, and the errors for a backend that is unk
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 import sys
@@ -105,12 +106,69 @@ def test_missing_sbx_says_what_to_install(monkeypatch):
         rl_mod.make_sac(RLConfig(total_steps=10, eval_every=10, eval_episodes=1), None, 0)
 
 
-def test_sbx_runs_xla_on_one_thread():
-    from irlbench.protocols.rl import _sbx_sac
+ONE_CORE = """
+import hashlib, json, os, sys
+import numpy as np
+allowed = os.sched_getaffinity(0)
+import irlbench.protocols.rl as R
+if sys.argv[1] == "cores-at-start":  # what the engine did before: pools sized by every core the process sees
+    R._start_jax_on_one_core = lambda: None
+from irlbench.protocols.spec import RLConfig
+from tests.protocols.test_rl import CountingModel, make_env
+agents = []
+rl = RLConfig(total_steps=300, eval_every=300, eval_episodes=1, learning_starts=100, initial_updates=20)
+R.train_sac(make_env, CountingModel(), rl, seed=0, on_trained=agents.append)
+import jax
+params = jax.tree_util.tree_leaves((agents[0].policy.actor_state.params, agents[0].policy.qf_state.params))
+names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in os.listdir("/proc/self/task")]
+print(json.dumps({"eigen": names.count("tf_XLAEigen"), "restored": os.sched_getaffinity(0) == allowed,
+                  "async": jax.config.read("jax_cpu_enable_async_dispatch"), "flags": os.environ.get("XLA_FLAGS"),
+                  "params": hashlib.sha256(b"".join(np.asarray(p).tobytes() for p in params)).hexdigest()}))
+"""
 
-    _sbx_sac()
-    assert "xla_cpu_multi_thread_eigen=false" in os.environ["XLA_FLAGS"]
-    assert "intra_op_parallelism_threads=1" in os.environ["XLA_FLAGS"]
+
+def one_core_probe(mode: str, cores: set[int] | None = None) -> dict:
+    import json
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = subprocess.run([sys.executable, "-c", ONE_CORE, mode], capture_output=True, text=True, check=True, env=env,
+                         cwd=Path(__file__).parents[2], preexec_fn=(lambda: os.sched_setaffinity(0, cores)) if cores else None)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs Linux and at least 2 cores")
+def test_sbx_starts_jax_on_one_core_and_its_runs_do_not_depend_on_the_cores():
+    """A worker uses one core: XLA's compute pool has one thread and dispatch is synchronous; the process's own
+    affinity is left as it was. So a seeded run is the same on a machine of one core or many (XLA splits its
+    products by the pool's size, which changes their rounding)."""
+    many = one_core_probe("engine")
+    assert many["eigen"] == 1 and many["restored"] and many["async"] is False
+    assert "xla_cpu_multi_thread_eigen=false" in many["flags"]
+    one = one_core_probe("engine", cores={min(os.sched_getaffinity(0))})
+    assert one["params"] == many["params"]
+
+
+def test_a_second_sbx_agent_compiles_nothing():
+    """Agents of the same networks and optimizer share their jitted functions: a run after the first in a worker
+    pays no JAX compilation; other widths still get their own."""
+    import jax
+
+    from irlbench.protocols.rl import train_sac
+
+    compiles: list[float] = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda event, secs, **kw: compiles.append(secs) if event == "/jax/core/compile/backend_compile_duration"
+        else None)
+    rl = RLConfig(total_steps=90, eval_every=90, eval_episodes=1, learning_starts=40, batch_size=16,
+                  net_arch=(12, 12), initial_updates=5)
+    train_sac(make_env, CountingModel(), rl, seed=0)
+    first = len(compiles)
+    train_sac(make_env, CountingModel(), rl, seed=1)
+    assert first > 0 and len(compiles) == first
+    train_sac(make_env, CountingModel(), dataclasses.replace(rl, net_arch=(10, 10)), seed=0)
+    assert len(compiles) > first
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
