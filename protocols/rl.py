@@ -188,8 +188,8 @@ def _start_jax_on_one_core() -> None:
     """Start JAX's CPU client so that a worker uses one core, as a Ray task of one CPU is given.
 
     XLA's flags only count before JAX starts; its CPU client sizes its thread pools from the cores the process
-    may run on at that moment, so it starts with the process's affinity narrowed to one core (restored at once:
-    the process is not pinned). Dispatch is synchronous, so each update runs on the calling thread: with
+    may run on at that moment, so it starts with the process's affinity narrowed to one core (restored at once on
+    every thread: the process is not pinned). Dispatch is synchronous, so each update runs on the calling thread: with
     asynchronous dispatch the env loop and the update ran on two threads that hand the parameters back and
     forth, which cost 20-30 % of the env steps/s and took 1.25 cores (measured on xArm Reach, 2 cores).
     """
@@ -206,7 +206,13 @@ def _start_jax_on_one_core() -> None:
         jax.devices("cpu")  # starts the client (and its pools) now
     finally:
         if allowed and len(allowed) > 1:
-            os.sched_setaffinity(0, allowed)
+            # Threads inherit their creator's affinity: set it back on every thread of the process, JAX's included
+            # (left pinned, every worker's JAX threads, its compiler's among them, would share one core).
+            for tid in os.listdir("/proc/self/task") if os.path.isdir("/proc/self/task") else ["0"]:
+                try:
+                    os.sched_setaffinity(int(tid), allowed)
+                except OSError:  # a thread that ended meanwhile
+                    pass
 
 
 def _sbx_sac() -> type:

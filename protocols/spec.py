@@ -22,6 +22,12 @@ __all__ = ["BACKENDS", "SAC_SETTINGS", "DemoSelection", "FitSpec", "RLConfig", "
 RUN_CODE_VERSION = 1
 """Bump when a change to RL, evaluation or execution changes what a RunSpec produces."""
 
+SBX_NUMERICS = 2
+"""Recorded in each run's ``versions`` (``sbx_numerics``): how the ``sbx`` backend's arithmetic is laid out. 2:
+JAX's CPU pools of one thread, so a seeded run is the same whatever the cores its process sees. Records without
+it (1) ran with pools sized by those cores (2 on this machine): the same algorithm, rounding that differs with
+the core count, so their seeded runs are not reproduced bit for bit by version 2. Not part of run ids."""
+
 
 BACKENDS = ("sbx", "sb3")
 """SAC implementations with one API: ``sbx`` (stable-baselines3's JAX SAC, jitted; package ``sbx-rl``) and
@@ -215,7 +221,7 @@ def versions() -> dict[str, str]:
     """Versions of the code that produced a result (for comparing runs across releases)."""
     from importlib.metadata import PackageNotFoundError, version
 
-    out = {"python": platform.python_version(), "run_code": str(RUN_CODE_VERSION)}
+    out = {"python": platform.python_version(), "run_code": str(RUN_CODE_VERSION), "sbx_numerics": str(SBX_NUMERICS)}
     for pkg in ("irlbench", "torch", "stable-baselines3", "sbx-rl", "jax", "gymnasium", "mujoco", "numpy", "ray"):
         try:
             out[pkg] = version(pkg)

@@ -7,7 +7,11 @@
 * The torch backend at the same settings, for the record (the backend choice: reports/engines/sac-backends.md).
 * Peak memory of one worker process (a fresh interpreter running one run) per backend.
 
-Whole runs are timed as a protocol runs them: random steps, the burst of updates, training; the evaluation is
+Each run's process CPU time over its wall time says how many cores it used (target: one).
+
+Each engine runs in a fresh process per round, as a worker running one protocol does (in one process, an sbx
+run after a torch run of the sacv2 settings measured ~15 % slower than after none). Whole runs are timed as a
+protocol runs them: random steps, the burst of updates, training; the evaluation is
 excluded (``env_steps_per_s``). Each engine first runs once untimed, so JAX's compilation (once per worker
 process and network shape) is not counted.
 
@@ -21,6 +25,7 @@ import json
 import statistics
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -38,9 +43,12 @@ ENGINES = {
     "sb3-sacv2": rl_config("sacv2", backend="sb3", **BUDGET),
     "before": rl_config("sb3-defaults", net_arch=(128, 128), adam_fused=True, **BUDGET),  # small until now
 }
+MODELS = ("env_reward", "graphirl")
 
 
-def test_sac_engine_speed_and_learned_reward_overhead():
+def engine_worker(engine: str) -> None:
+    """One engine's timed runs in this process (``python -m tests.benchmarks.test_bench_rl <engine>``): a fresh
+    process per engine, as a worker running one protocol is; prints {reward: [env steps/s, cores]} as JSON."""
     import torch
 
     torch.set_num_threads(1)
@@ -53,25 +61,40 @@ def test_sac_engine_speed_and_learned_reward_overhead():
         # Speed does not depend on how well the encoder is trained: a few steps at paper width.
         "graphirl": graphirl.fit(demos, graphirl.make_config({"iterations": 5, "num_frames": 16})),
     }
-    for rl in ENGINES.values():  # untimed: JAX compiles once per process and shape, as a worker does
-        for model in models.values():
-            train_sac(lambda: task.make_env(spec), model, dataclasses.replace(rl, total_steps=1200), seed=99)
-    rates: dict[tuple[str, str], list[float]] = {(e, m): [] for e in ENGINES for m in models}
-    for repeat in range(3):  # alternate, so drifts in machine load hit every engine alike
-        for engine, rl in ENGINES.items():
-            for name, model in models.items():
-                _, timings = train_sac(lambda: task.make_env(spec), model, rl, seed=repeat)
-                rates[(engine, name)].append(timings["env_steps_per_s"])
+    rl = ENGINES[engine]
+    for model in models.values():  # untimed: JAX compiles once per process and shape, as a worker does
+        train_sac(lambda: task.make_env(spec), model, dataclasses.replace(rl, total_steps=1200), seed=99)
+    out = {}
+    for name, model in models.items():
+        wall, cpu = time.perf_counter(), time.process_time()
+        _, timings = train_sac(lambda: task.make_env(spec), model, rl, seed=0)
+        out[name] = [timings["env_steps_per_s"], (time.process_time() - cpu) / (time.perf_counter() - wall)]
+    print(json.dumps(out))
+
+
+def test_sac_engine_speed_and_learned_reward_overhead():
+    rates: dict[tuple[str, str], list[float]] = {(e, m): [] for e in ENGINES for m in MODELS}
+    cores: dict[tuple[str, str], list[float]] = {(e, m): [] for e in ENGINES for m in MODELS}
+    for _ in range(3):  # alternate, so drifts in machine load hit every engine alike
+        for engine in ENGINES:
+            out = subprocess.run([sys.executable, "-m", "tests.benchmarks.test_bench_rl", engine], capture_output=True,
+                                 text=True, check=True)
+            for name, (rate, used) in json.loads(out.stdout.strip().splitlines()[-1]).items():
+                rates[(engine, name)].append(rate)
+                cores[(engine, name)].append(used)
     med = {k: statistics.median(v) for k, v in rates.items()}
-    lines = ["", "SAC env steps/s on xArm Reach, median of 3 whole 4000-step runs (1 thread):"]
+    used = {k: statistics.median(v) for k, v in cores.items()}
+    lines = ["", "SAC env steps/s on xArm Reach, median of 3 whole 4000-step runs (a process per engine and round):"]
     for (engine, name), v in med.items():
-        lines.append(f"  {engine:10s} {name:10s} {v:6.0f}  ({v / med[('before', name)]:.2f}x the engine before)")
+        lines.append(f"  {engine:10s} {name:10s} {v:6.0f}  ({v / med[('before', name)]:.2f}x the engine before; "
+                     f"{used[(engine, name)]:.2f} cores: process CPU time / wall time)")
     overhead = med[("sbx-sacv2", "graphirl")] / med[("sbx-sacv2", "env_reward")]
     lines.append(f"  GraphIRL reward / env reward on the new default: {overhead:.3f} (target >= 0.9)")
     print("\n".join(lines))
-    for name in models:
+    for name in MODELS:
         assert med[("sbx-sacv2", name)] / med[("before", name)] >= 5, f"new default < 5x the engine before ({name})"
     assert overhead >= 0.9
+    assert all(used[(e, m)] < 1.1 for e in ENGINES for m in MODELS), "an engine took more than one core"
 
 
 WORKER = """
@@ -101,3 +124,7 @@ def test_worker_memory_per_backend():
     print(f"\npeak memory of one worker process running a Reach run: sbx {peak['sbx']:.0f} MiB, "
           f"sb3 {peak['sb3']:.0f} MiB")
     assert peak["sbx"] < 4096 and peak["sb3"] < 4096
+
+
+if __name__ == "__main__":
+    engine_worker(sys.argv[1])

@@ -121,7 +121,8 @@ R.train_sac(make_env, CountingModel(), rl, seed=0, on_trained=agents.append)
 import jax
 params = jax.tree_util.tree_leaves((agents[0].policy.actor_state.params, agents[0].policy.qf_state.params))
 names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in os.listdir("/proc/self/task")]
-print(json.dumps({"eigen": names.count("tf_XLAEigen"), "restored": os.sched_getaffinity(0) == allowed,
+restored = all(os.sched_getaffinity(int(t)) == allowed for t in os.listdir("/proc/self/task"))  # every thread
+print(json.dumps({"eigen": names.count("tf_XLAEigen"), "restored": restored,
                   "async": jax.config.read("jax_cpu_enable_async_dispatch"), "flags": os.environ.get("XLA_FLAGS"),
                   "params": hashlib.sha256(b"".join(np.asarray(p).tobytes() for p in params)).hexdigest()}))
 """
@@ -132,8 +133,12 @@ def one_core_probe(mode: str, cores: set[int] | None = None) -> dict:
     import subprocess
 
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    def narrow() -> None:  # in the child, before it starts
+        if cores:
+            os.sched_setaffinity(0, cores)
+
     out = subprocess.run([sys.executable, "-c", ONE_CORE, mode], capture_output=True, text=True, check=True, env=env,
-                         cwd=Path(__file__).parents[2], preexec_fn=(lambda: os.sched_setaffinity(0, cores)) if cores else None)
+                         cwd=Path(__file__).parents[2], preexec_fn=narrow)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
