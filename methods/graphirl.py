@@ -215,8 +215,9 @@ class SpatialInteractionEncoder(nn.Module):
 class NumpyEncoder:
     """The Spatial Interaction Encoder's forward in numpy, from a snapshot of a net's weights.
 
-    For the few observations of an RL step, where torch's per-operation overhead is most of the cost (a call on
-    one observation: ~270 us in torch, ~60 us here, one thread): the N self blocks run as one batched product.
+    For the few observations of an RL step, where torch's per-operation overhead is most of the cost (a reward
+    call on one observation: ~400 us through the torch net, ~110 us through this, one thread): the N self blocks
+    run as one batched product.
     The same arithmetic in float32; products round differently, so embeddings agree with the torch forward to
     about 1e-6, not bit for bit (``tests/methods/test_graphirl.py``).
     """
