@@ -78,29 +78,60 @@ class SlowedPolicy:
         return self.factor * np.asarray(self.policy.act(obs))
 
 
-def rollout(spec: str, policy, seed: int, views: tuple[str, ...] = (), image_size: int = 84) -> Episode:
-    """One episode of ``policy`` on ``spec``, with the observations a reward model reads."""
+def rollout(spec: str, policy, seed: int, views: tuple[str, ...] = (), image_size: int = 84, env=None) -> Episode:
+    """One episode of ``policy`` on ``spec``, with the observations a reward model reads; in ``env`` when given
+    (one made with these ``views`` and ``image_size``, left open: a reset on a seed starts the same episode as a
+    fresh env would, ``tests/protocols/test_measure.py`` checks it), else in a fresh env."""
     from irlbench.methods.base import ObsBatch
     from irlbench.tasks import get_task
 
-    task = get_task(spec)
-    env = task.make_env(task.resolve(spec), frame_views=views, image_size=image_size)
-    obs, info = env.reset(seed=seed)
-    policy.reset(env.unwrapped)
-    boxes, states, rews, frames = [], [], [], []
-    done = False
-    while not done:
-        obs, r, term, trunc, info = env.step(policy.act(obs))
-        done = term or trunc
-        boxes.append(info["boxes"])
-        states.append(obs)
-        rews.append(r)
-        if "frames" in info:
-            frames.append(info["frames"])
-    env.close()
+    own = env is None
+    if own:
+        task = get_task(spec)
+        env = task.make_env(task.resolve(spec), frame_views=views, image_size=image_size)
+    try:
+        obs, info = env.reset(seed=seed)
+        policy.reset(env.unwrapped)
+        boxes, states, rews, frames = [], [], [], []
+        done = False
+        while not done:
+            obs, r, term, trunc, info = env.step(policy.act(obs))
+            done = term or trunc
+            boxes.append(info["boxes"])
+            states.append(obs)
+            rews.append(r)
+            if "frames" in info:
+                frames.append(info["frames"])
+    finally:
+        if own:
+            env.close()
     batch = ObsBatch(frames=np.stack(frames) if frames else None, boxes=np.stack(boxes),
                      states=np.stack(states).astype(np.float32), env_rewards=np.asarray(rews, np.float32))
     return Episode(batch, bool(info["success"]), "")
+
+
+def _keep_last(fn):
+    """Memoise ``fn``'s last call only: a worker checking several rewards on one task rolls its episodes out
+    once, without keeping every task's episodes it ever made. ``fn.cache_clear()`` forgets it."""
+    import functools
+    import inspect
+
+    sig = inspect.signature(fn)
+    last: dict[tuple, Any] = {}
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        bound = sig.bind(*args, **kwargs)
+        bound.apply_defaults()
+        key = tuple(tuple(v) if isinstance(v, list) else v for v in bound.arguments.values())
+        if key not in last:
+            value = fn(*args, **kwargs)
+            last.clear()
+            last[key] = value
+        return last[key]
+
+    wrapper.cache_clear = last.clear
+    return wrapper
 
 
 def example_episodes(spec: str, seed: int = ROLLOUT_SEED, views: tuple[str, ...] = (), image_size: int = 84,
@@ -163,24 +194,22 @@ def decoy_goal(goal: np.ndarray, anchor: np.ndarray, decoy: GoalDecoy) -> np.nda
     return None
 
 
+@_keep_last
 def goal_pairs(spec: str, n: int, views: tuple[str, ...], image_size: int, seed: int = ROLLOUT_SEED
                ) -> list[tuple[Episode, Episode]]:
     """Up to ``n`` pairs of expert episodes on one env seed each: to the true goal (a success) and to a decoy goal
     as far from the start (:func:`decoy_goal`), the scene unchanged. Seeds whose decoy the expert does not reach,
     or whose true episode fails, are skipped (at most ``10 n`` seeds are tried); [] for a task without a
-    ``goal_decoy``."""
+    ``goal_decoy``. One env serves every episode."""
     from irlbench.tasks import get_task
 
     task = get_task(spec)
     tspec = task.resolve(spec)
     d = task.goal_decoy
-    key = (spec, n, tuple(views), image_size, seed)
     if d is None:
         return []
-    if key in _PAIRS:
-        return _PAIRS[key]
     pairs: list[tuple[Episode, Episode]] = []
-    env = task.make_env(tspec)
+    env = task.make_env(tspec, frame_views=views, image_size=image_size)
     try:
         for s in range(seed, seed + 10 * n):
             if len(pairs) >= n:
@@ -189,16 +218,14 @@ def goal_pairs(spec: str, n: int, views: tuple[str, ...], image_size: int, seed:
             fake = decoy_goal(obs[d.goal], obs[d.anchor], d)
             if fake is None:
                 continue
-            true = rollout(spec, task.expert(tspec), s, views, image_size)
-            other = rollout(spec, RedirectedPolicy(task.expert(tspec), fake, d.goal), s, views, image_size)
+            true = rollout(spec, task.expert(tspec), s, views, image_size, env=env)
+            other = rollout(spec, RedirectedPolicy(task.expert(tspec), fake, d.goal), s, views, image_size, env=env)
             reached = np.linalg.norm(other.batch.states[-1][d.anchor] - fake) < d.reached
             if true.success and reached:
                 true.label, other.label = f"expert to the goal (seed {s})", f"expert to a decoy goal (seed {s})"
                 pairs.append((true, other))
     finally:
         env.close()
-    _PAIRS.clear()
-    _PAIRS[key] = pairs
     return pairs
 
 
@@ -248,43 +275,37 @@ def robot_measures(model: RewardModel, successes: Sequence[Episode], failures: S
     }
 
 
-_PAIRS: dict[tuple, list[tuple[Episode, Episode]]] = {}
-"""The last goal pairs made in this process (as ``_ROLLOUTS``)."""
-
-_ROLLOUTS: dict[tuple, tuple[list[Episode], list[Episode]]] = {}
-"""The last rollouts made in this process: a worker checking several rewards on one task rolls out once."""
-
-
+@_keep_last
 def rollouts(spec: str, n: int, views: tuple[str, ...], image_size: int,
              seed: int = ROLLOUT_SEED) -> tuple[list[Episode], list[Episode]]:
-    """``n`` successful expert episodes and ``n`` failed slowed-expert episodes on the task's env."""
+    """``n`` successful expert episodes and ``n`` failed slowed-expert episodes on the task's env (one env serves
+    every episode)."""
     from irlbench.tasks import get_task
 
-    key = (spec, n, tuple(views), image_size, seed)
-    if key in _ROLLOUTS:
-        return _ROLLOUTS[key]
     task = get_task(spec)
     tspec = task.resolve(spec)
+    env = task.make_env(tspec, frame_views=views, image_size=image_size)
     successes: list[Episode] = []
-    s = seed
-    while len(successes) < n and s < seed + 10 * n:
-        ep = rollout(spec, task.expert(tspec), s, views, image_size)
-        if ep.success:
-            ep.label = f"expert success (seed {s})"
-            successes.append(ep)
-        s += 1
     failures: list[Episode] = []
-    s = seed
-    while len(failures) < n and s < seed + 10 * n:
-        for factor in SLOW_FACTORS:  # the mildest slowdown that fails on this seed
-            ep = rollout(spec, SlowedPolicy(task.expert(tspec), factor), s, views, image_size)
-            if not ep.success:
-                ep.label = f"failure: expert slowed ×{factor} (seed {s})"
-                failures.append(ep)
-                break
-        s += 1
-    _ROLLOUTS.clear()
-    _ROLLOUTS[key] = (successes, failures)
+    try:
+        s = seed
+        while len(successes) < n and s < seed + 10 * n:
+            ep = rollout(spec, task.expert(tspec), s, views, image_size, env=env)
+            if ep.success:
+                ep.label = f"expert success (seed {s})"
+                successes.append(ep)
+            s += 1
+        s = seed
+        while len(failures) < n and s < seed + 10 * n:
+            for factor in SLOW_FACTORS:  # the mildest slowdown that fails on this seed
+                ep = rollout(spec, SlowedPolicy(task.expert(tspec), factor), s, views, image_size, env=env)
+                if not ep.success:
+                    ep.label = f"failure: expert slowed ×{factor} (seed {s})"
+                    failures.append(ep)
+                    break
+            s += 1
+    finally:
+        env.close()
     return successes, failures
 
 
@@ -428,13 +449,9 @@ def _box_params(run: RunSpec) -> dict[str, Any]:
 
 def _boxed(demos: DemoSet, p: dict[str, Any]) -> DemoSet:
     """Held-out ``demos`` with the boxes the model was fitted on (``_box_params``)."""
-    if p.get("boxes", "oracle") == "oracle":
-        return demos
-    from irlbench.tasks.demos import DemoSet
-    from irlbench.tasks.detector import DetectorNoise, detected
+    from irlbench.tasks.detector import with_boxes
 
-    noise = DetectorNoise.of(tuple((k, v) for k, v in p.get("detector", ())))
-    return DemoSet([detected(t, noise) for t in demos])
+    return with_boxes(demos, p.get("boxes", "oracle"), tuple((k, v) for k, v in p.get("detector", ())))
 
 
 def _first_fits(runs: Iterable[RunSpec]) -> dict[tuple[str, str, int, str], RunSpec]:

@@ -243,11 +243,9 @@ class DemoSelection:
             if self.n > min(len(p) for p in pools):
                 raise ConfigError(f"cannot take {self.n} demos from a pool of {min(len(p) for p in pools)}")
             demos = DemoSet.concat([pool.subset(self.order(len(pool))[:self.n]) for pool in pools])
-        if self.boxes == "detector":
-            from irlbench.tasks.detector import DetectorNoise, detected
+        from irlbench.tasks.detector import with_boxes
 
-            demos = DemoSet([detected(t, DetectorNoise.of(self.detector)) for t in demos])
-        return demos
+        return with_boxes(demos, self.boxes, self.detector)
 
     @classmethod
     def from_json(cls, d: dict) -> DemoSelection:

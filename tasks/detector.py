@@ -36,7 +36,9 @@ import numpy as np
 from irlbench.tasks.errors import ConfigError
 
 if TYPE_CHECKING:
-    from irlbench.tasks.demos import Trajectory
+    from collections.abc import Iterable
+
+    from irlbench.tasks.demos import DemoSet, Trajectory
 
 BOX_SOURCES = ("oracle", "detector")
 """Where demo boxes come from: ``oracle`` (built like the robot's at RL time) or ``detector`` (:func:`detect`)."""
@@ -173,3 +175,16 @@ def detected(traj: Trajectory, noise: DetectorNoise) -> Trajectory:
     boxes, counts = detect(traj.detector_boxes, kinds, noise, episode_rng(traj.seed, noise))
     meta = {**traj.meta, "boxes": "detector", "detector": dict(noise.overrides()), "detector_counts": counts}
     return replace(traj, boxes=boxes, meta=meta)
+
+
+def with_boxes(demos: Iterable[Trajectory], boxes: str, detector: Any = ()) -> DemoSet:
+    """``demos`` with the boxes of source ``boxes`` (one of :data:`BOX_SOURCES`): ``oracle`` keeps the recorded
+    ones, ``detector`` gives each episode :func:`detected` with the noise ``DetectorNoise.of(detector)``."""
+    from irlbench.tasks.demos import DemoSet
+
+    if boxes not in BOX_SOURCES:
+        raise ConfigError(f"unknown box source {boxes!r}; known: {', '.join(BOX_SOURCES)}")
+    if boxes == "oracle":
+        return demos if isinstance(demos, DemoSet) else DemoSet(list(demos))
+    noise = DetectorNoise.of(detector)
+    return DemoSet([detected(t, noise) for t in demos])

@@ -114,3 +114,39 @@ def test_centred_spread_is_the_within_episode_share_of_the_variance():
     offset = [e + 100.0 for e in progress]
     assert centred_spread(offset) == pytest.approx(centred_spread(progress))  # a common offset changes nothing
     assert np.isnan(centred_spread([np.zeros((5, 3)), np.zeros((5, 3))]))
+
+
+@pytest.mark.parametrize("spec, views", [("xarm/reach", ("third_person",)), ("xmagical/sweep-to-top:gripper", ())])
+def test_one_env_serves_many_episodes_as_fresh_envs_would(spec, views):
+    """``rollouts`` and ``goal_pairs`` reuse one env: a reset on a seed must start the same episode as a fresh env."""
+    from irlbench.protocols.measure import SlowedPolicy, rollout
+
+    task = get_task(spec)
+    tspec = task.resolve(spec)
+    env = task.make_env(tspec, frame_views=views, image_size=32)
+    try:
+        for seed, policy in [(3, task.expert(tspec)), (1, SlowedPolicy(task.expert(tspec), 0.5)),
+                             (3, task.expert(tspec))]:
+            shared = rollout(spec, policy, seed, views, 32, env=env)
+            fresh = rollout(spec, policy, seed, views, 32)
+            for name in ("states", "boxes", "env_rewards", "frames"):
+                a, b = getattr(shared.batch, name), getattr(fresh.batch, name)
+                assert (a is None) == (b is None)
+                if a is not None:
+                    np.testing.assert_array_equal(a, b, err_msg=f"{spec} seed {seed}: {name}")
+            assert shared.success == fresh.success
+    finally:
+        env.close()
+
+
+def test_the_last_rollouts_are_kept_and_only_those():
+    rollouts.cache_clear()
+    first = rollouts("xarm/reach", 1, (), 32)
+    from irlbench.protocols.measure import ROLLOUT_SEED
+
+    assert rollouts("xarm/reach", 1, [], 32, seed=ROLLOUT_SEED + 1) is not first  # another seed
+    again = rollouts("xarm/reach", 1, (), 32)  # the last call was another: made anew, equal
+    assert again is not first and np.array_equal(again[0][0].batch.states, first[0][0].batch.states)
+    assert rollouts("xarm/reach", n=1, views=[], image_size=32) is again  # the same call spelled otherwise
+    rollouts.cache_clear()
+    assert rollouts("xarm/reach", 1, (), 32) is not again

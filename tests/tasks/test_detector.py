@@ -185,3 +185,15 @@ def test_task_check_boxes():
         get_task("xmagical/sweep-to-top").check_boxes("detector", "scripted")
     with pytest.raises(UnknownNameError):
         get_task("xarm/reach").check_boxes("gt", "hand")
+
+
+def test_with_boxes_gives_each_source_and_refuses_an_unknown_one(hand_demos):
+    from irlbench.tasks.detector import with_boxes
+
+    demos = DemoSet([hand_demos["xarm/reach"], hand_demos["xarm/push"]])
+    assert with_boxes(demos, "oracle") is demos
+    out = with_boxes(demos, "detector", (("seed", 1),))
+    for t, d in zip(demos, out, strict=True):
+        np.testing.assert_array_equal(d.boxes, detected(t, DetectorNoise(seed=1)).boxes)
+    with pytest.raises(ConfigError, match="unknown box source 'gt'; known: oracle, detector"):
+        with_boxes(demos, "gt")
