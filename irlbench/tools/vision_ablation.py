@@ -6,7 +6,8 @@ third-person view, fit seed 0, oracle boxes: the vision methods read frames only
 expert's episodes, success/failure separation, goal specificity on Reach, the embedding's spreads) and timed.
 A fractional design: the ``cpu`` preset (small CNN, 64 px, lr 3e-4, no weight decay, 1000 iterations), then one
 factor at a time towards the reference (lr 1e-4 and 1e-5, weight decay 1e-4, 112 px, 2000 iterations,
-ResNet-18), and ResNet-18 with the reference's weight decay at lr 1e-4. Every cell is a record under
+ResNet-18), and two corners with the reference's weight decay at lr 1e-4 (small CNN, ResNet-18): at lr 3e-4
+weight decay 1e-4 collapses the embedding, the question is whether the lower rate keeps it. Every cell is a record under
 ``<out>/ablations/vision-presets/`` (resumable: a rerun measures only what is missing), and the table is
 ``reports/ablations/vision-presets.md`` (with its JSON). A cell's fit time is the model's own, with the machine's
 speed reference at the time, so cells fitted on different days compare.
@@ -25,6 +26,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from irlbench.protocols.records import write_json
 from irlbench.tasks.demos import content_hash
@@ -52,6 +55,7 @@ CELLS = (
     Cell("weight decay 1e-4 (the reference's)", (("weight_decay", 1e-4),)),
     Cell("112 px (the reference's)", (("image_size", 112),)),
     Cell("2000 iterations", (("iterations", 2000),)),
+    Cell("lr 1e-4, wd 1e-4 (the reference's weight decay)", (("learning_rate", 1e-4), ("weight_decay", 1e-4))),
     Cell("ResNet-18 (the reference's encoder, random init)", (("encoder", "resnet18"),)),
     Cell("ResNet-18, lr 1e-4, wd 1e-4", (("encoder", "resnet18"), ("learning_rate", 1e-4), ("weight_decay", 1e-4))),
 )
@@ -116,7 +120,7 @@ def table(cells: list[dict[str, Any]]) -> list[str]:
              "| spread | centred spread |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in sorted(cells, key=lambda c: (c["task"], METHODS.index(c["method"]), order.get(c["cell"], 99))):
         v = c["values"]
-        scaled = (c["fit_seconds"] * c["fit_speed_ref"] / 573.0) if c.get("fit_speed_ref") else None
+        scaled = _scaled_seconds(c)
         g = v.get("goal_specificity")
         spec = "-" if g is None else (f"{g:.2f} [{v['goal_specificity_lo']:.2f}, {v['goal_specificity_hi']:.2f}]"
                                       + (" ≈ chance" if v["goal_specificity_lo"] <= 0.5 <= v["goal_specificity_hi"]
@@ -125,6 +129,131 @@ def table(cells: list[dict[str, Any]]) -> list[str]:
                      f"| {_f(scaled, '.0f')} | {_f(v.get('tau_robot'))} | {_f(v.get('separation_robot'))} | {spec} "
                      f"| {_f(v.get('tau_mean'))} | {_f(v.get('spread'), '.3f')} | {_f(v.get('spread_centred'))} |")
     return lines
+
+
+REFERENCE = {"encoder": "resnet18", "learning_rate": 1e-5, "weight_decay": 1e-4}
+"""The reference's preset fields (``VisionConfig``'s defaults); ``image_size`` and ``iterations`` are budgets,
+set by the profile, and are measured here only for what they would cost and give."""
+PRESET_FIELDS = tuple(REFERENCE)
+MAX_FIT_SECONDS = 300.0
+"""The time a ``small`` fit may take at the notes' machine speed: fig14 at ``small`` makes 180 vision fits (3
+methods x 3 tasks x 4 demo counts x 5 seeds), about 8 h on 2 workers at this bound."""
+MIN_CENTRED_SPREAD = 0.1
+"""Below it an embedding has collapsed (the weight-decay cell at lr 3e-4 measured 0.04, every other cell >= 0.5)."""
+MAX_LOSS = 0.15
+"""How much worse than the ``cpu`` preset a cell may measure (τ robot or separation, mean over the tasks) and still
+count as no worse: one fit per cell, so smaller differences are within a fit's luck (UNCONFIRMED: not measured
+over fit seeds)."""
+
+
+def _scaled_seconds(c: dict[str, Any]) -> float | None:
+    return c["fit_seconds"] * c["fit_speed_ref"] / 573.0 if c.get("fit_speed_ref") else None
+
+
+COST_FIELDS = ("encoder", "image_size", "iterations")
+"""What a fit's arithmetic depends on (the learning rate and weight decay do not change it)."""
+
+
+def cost(cells: list[dict[str, Any]], cell: dict[str, Any]) -> float:
+    """A cell's fit time at the notes' machine speed: the fastest scaled time of the cells of its method and task
+    that do the same arithmetic (``COST_FIELDS``), since a slower one shared the machine with other work that its
+    speed reference (taken at the fit's start) did not see."""
+    same = [_scaled_seconds(c) for c in cells if c["method"] == cell["method"] and c["task"] == cell["task"]
+            and all(c["config"][k] == cell["config"][k] for k in COST_FIELDS)]
+    return min((x for x in same if x is not None), default=math.inf)
+
+
+def distance_to_reference(config: dict[str, Any]) -> tuple[int, float]:
+    """How far a preset is from the reference's: the fields that differ, then the learning rate's decades."""
+    differ = sum(config[k] != v for k, v in REFERENCE.items())
+    return differ, abs(math.log10(config["learning_rate"] / REFERENCE["learning_rate"]))
+
+
+@dataclass(frozen=True)
+class Choice:
+    method: str
+    cell: str | None
+    """The chosen cell's name (None: no cell qualifies, not even the ``cpu`` preset)."""
+    config: dict[str, Any]
+    rejected: tuple[tuple[str, str], ...]
+    """The cells closer to the reference than the choice, each with why it was not chosen."""
+    unmeasured: tuple[str, ...]
+    """Preset cells not measured on every task (not candidates)."""
+
+
+def choose_preset(cells: list[dict[str, Any]], method: str, tasks: tuple[str, ...] = TASKS,
+                  max_fit_seconds: float = MAX_FIT_SECONDS) -> Choice:
+    """The CPU preset of ``method``: of the cells that vary only preset fields (encoder, learning rate, weight
+    decay: not the budgets) and were measured on every task, the one closest to the reference
+    (:func:`distance_to_reference`) whose fit stays within ``max_fit_seconds`` at the notes' machine speed
+    (:func:`cost`, median over the tasks), whose embedding does not collapse (centred spread >=
+    ``MIN_CENTRED_SPREAD`` on every task), and which measures no worse than the ``cpu`` preset on the robot
+    (τ robot and separation, each averaged over the tasks, at most ``MAX_LOSS`` below)."""
+    by_cell: dict[str, dict[str, dict[str, Any]]] = {}
+    for c in cells:
+        if c["method"] == method and c["task"] in tasks and set(c["changes"]) <= set(PRESET_FIELDS):
+            by_cell.setdefault(c["cell"], {})[c["task"]] = c
+    complete = {name: per for name, per in by_cell.items() if set(per) == set(tasks)}
+    unmeasured = tuple(c.name for c in CELLS if set(dict(c.changes)) <= set(PRESET_FIELDS)
+                       and c.name not in complete)
+    base_name = CELLS[0].name
+
+    def mean(per: dict[str, dict[str, Any]], key: str) -> float:
+        xs = [per[t]["values"].get(key) for t in tasks]
+        xs = [x for x in xs if x is not None and not math.isnan(x)]
+        return float(np.mean(xs)) if xs else float("nan")
+
+    base = complete.get(base_name)
+    order = sorted(complete, key=lambda name: distance_to_reference(
+        {k: next(iter(complete[name].values()))["config"][k] for k in PRESET_FIELDS}))
+    rejected: list[tuple[str, str]] = []
+    for name in order:
+        per = complete[name]
+        seconds = float(np.median([cost(cells, per[t]) for t in tasks]))
+        spreads = [per[t]["values"].get("spread_centred") or 0.0 for t in tasks]
+        why = []
+        if seconds > max_fit_seconds:
+            why.append(f"fit {seconds:.0f} s > {max_fit_seconds:.0f} s")
+        if min(spreads) < MIN_CENTRED_SPREAD:
+            why.append(f"embedding collapses (centred spread {min(spreads):.2f})")
+        if base is not None and name != base_name:
+            for key, label in (("tau_robot", "τ robot"), ("separation_robot", "separation")):
+                a, b = mean(per, key), mean(base, key)
+                if not a >= b - MAX_LOSS:
+                    why.append(f"{label} {_f(a)} vs the cpu preset's {_f(b)}")
+        if not why:
+            config = {k: next(iter(per.values()))["config"][k] for k in PRESET_FIELDS}
+            return Choice(method, name, config, tuple(rejected), unmeasured)
+        rejected.append((name, "; ".join(why)))
+    return Choice(method, None, {}, tuple(rejected), unmeasured)
+
+
+def choice_lines(cells: list[dict[str, Any]]) -> list[str]:
+    lines = ["## The CPU presets chosen from it", "",
+             f"Rule (`choose_preset`): of the cells that change only preset fields (encoder, learning rate, weight "
+             f"decay; 64 px and 1000 iterations are ``small``'s budgets) and were measured on both tasks, the one "
+             f"closest to the reference (ResNet-18, lr 1e-5, wd 1e-4: fewest fields different, then the learning "
+             f"rate's decades) whose fit takes at most {MAX_FIT_SECONDS:.0f} s at the notes' machine speed (the "
+             f"fastest cell doing the same arithmetic, median over the tasks; fig14 at ``small`` makes 180 "
+             f"vision fits, about 8 h on 2 workers at this bound), "
+             f"whose embedding does not collapse (centred spread >= {MIN_CENTRED_SPREAD} on both tasks) and which "
+             f"measures no worse than the ``cpu`` preset on the robot (τ robot and separation, each averaged over "
+             f"the tasks, at most {MAX_LOSS} below: one fit per cell, so smaller differences are within a fit's "
+             f"luck). The chosen values are the ``cpu`` preset of each method (``methods/nets/encoders.py``); the "
+             f"``paper`` profile runs the reference's settings exactly.", "",
+             "| method | chosen | encoder | lr | wd | closer to the reference, not chosen "
+             "| not measured on both tasks |",
+             "|---|---|---|---|---|---|---|"]
+    for m in METHODS:
+        ch = choose_preset(cells, m)
+        rej = "; ".join(f"{n}: {why}" for n, why in ch.rejected) or "-"
+        if ch.cell is None:
+            lines.append(f"| {m} | none qualifies yet | | | | {rej} | {', '.join(ch.unmeasured) or '-'} |")
+            continue
+        c = ch.config
+        lines.append(f"| {m} | {ch.cell} | {c['encoder']} | {c['learning_rate']:g} | {c['weight_decay']:g} "
+                     f"| {rej} | {', '.join(ch.unmeasured) or '-'} |")
+    return lines + [""]
 
 
 def write_report(out: Path, folder: Path) -> Path:
@@ -141,7 +270,7 @@ def write_report(out: Path, folder: Path) -> Path:
              "(`irlbench.protocols.measure`): *τ robot* along the robot expert's successful episodes, "
              "*separation* of successful and failed episodes' last rewards, *goal specificity* (Reach only; 95 % "
              "Wilson interval; ≈ chance where it holds 0.5), *τ demos* on held-out hand demos, and the spreads.",
-             "", *table(cells), ""]
+             "", *table(cells), "", *choice_lines(cells)]
     if missing:
         lines += ["Not measured yet (`python -m irlbench.tools.vision_ablation --out reports/results` resumes):", "",
                   *[f"- {t} / {m} / {c}" for t, m, c in missing], ""]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 from irlbench.tools import vision_ablation as va
 
@@ -26,3 +27,66 @@ def test_a_cell_is_fitted_measured_on_the_robot_and_tabled(tmp_path, monkeypatch
     # a second cell shares nothing it should not: another config is another fit
     other = va.run_spec("xirl", "xarm/reach", va.CELLS[0], TINY, 3)
     assert other.fit.key != doc["fit_key"]
+
+
+def _cell(method, task, cell, seconds=100.0, tau=0.3, sep=0.6, spread=0.8):
+    config = {**va.BASE, **dict(cell.changes)}
+    return {"method": method, "task": task, "cell": cell.name, "changes": dict(cell.changes), "config": config,
+            "fit_seconds": seconds, "fit_speed_ref": 573.0,
+            "values": {"tau_robot": tau, "separation_robot": sep, "spread_centred": spread}}
+
+
+def _cells(method="xirl", **per_cell):
+    """Every preset cell on both tasks with the defaults of ``_cell``, overridden per cell slug."""
+    out = []
+    for c in va.CELLS:
+        if set(dict(c.changes)) <= set(va.PRESET_FIELDS):
+            for t in va.TASKS:
+                out.append(_cell(method, t, c, **per_cell.get(c.slug, {})))
+    return out
+
+
+def test_the_closest_preset_to_the_reference_that_passes_every_condition_is_chosen():
+    assert va.distance_to_reference({"encoder": "resnet18", "learning_rate": 1e-5, "weight_decay": 1e-4}) == (0, 0)
+    assert va.distance_to_reference(dict(va.BASE)) == (3, math.log10(30))
+    # all equal and cheap: the ResNet-18 corner wins (only its learning rate differs from the reference)
+    ch = va.choose_preset(_cells(), "xirl")
+    assert ch.cell == "ResNet-18, lr 1e-4, wd 1e-4" and ch.rejected == () and ch.unmeasured == ()
+    assert ch.config == {"encoder": "resnet18", "learning_rate": 1e-4, "weight_decay": 1e-4}
+
+
+def test_a_preset_is_rejected_for_time_collapse_or_a_worse_robot_measure_and_says_why():
+    slow = {"seconds": 2000.0}
+    cells = _cells(**{"encoder=resnet18-learningrate=0.0001-weightdecay=0.0001": slow,
+                      "encoder=resnet18": slow,
+                      "learningrate=1e-05": {"tau": -0.2},                    # learns nothing
+                      "learningrate=0.0001-weightdecay=0.0001": {"spread": 0.04},  # collapses
+                      "weightdecay=0.0001": {"sep": 0.3},                     # separates worse
+                      })
+    ch = va.choose_preset(cells, "xirl")
+    assert ch.cell == "lr 1e-4"  # the closest left: 3 fields off, one decade of learning rate
+    why = dict(ch.rejected)
+    assert list(why) == ["ResNet-18, lr 1e-4, wd 1e-4", "lr 1e-5 (the reference's)",
+                         "lr 1e-4, wd 1e-4 (the reference's weight decay)", "weight decay 1e-4 (the reference's)",
+                         "ResNet-18 (the reference's encoder, random init)"]  # in order of distance to the reference
+    assert why["ResNet-18, lr 1e-4, wd 1e-4"].startswith("fit 2000 s > 300 s")
+    assert "τ robot -0.20 vs the cpu preset's 0.30" in why["lr 1e-5 (the reference's)"]
+    assert "embedding collapses (centred spread 0.04)" in why["lr 1e-4, wd 1e-4 (the reference's weight decay)"]
+    assert "separation 0.30 vs the cpu preset's 0.60" in why["weight decay 1e-4 (the reference's)"]
+
+
+def test_a_cells_cost_is_the_fastest_cell_doing_the_same_arithmetic():
+    # the cpu preset's cell was slowed by other work: its lr 1e-4 sibling (same arithmetic) says what it costs
+    cells = [c for c in _cells(**{"base": {"seconds": 900.0}, "learningrate=0.0001": {"seconds": 120.0}})
+             if c["changes"] in ({}, {"learning_rate": 1e-4}, {"encoder": "resnet18"})]
+    base = next(c for c in cells if c["cell"] == va.CELLS[0].name)
+    assert va.cost(cells, base) == 120.0
+    resnet = next(c for c in cells if c["changes"] == {"encoder": "resnet18"})
+    assert va.cost(cells, resnet) == 100.0  # another encoder: its own cells only
+
+
+def test_cells_measured_on_one_task_only_are_not_candidates():
+    cells = [c for c in _cells() if not (c["changes"] and c["task"] == "xarm/peg-in-box")]
+    ch = va.choose_preset(cells, "xirl")
+    assert ch.cell == va.CELLS[0].name and len(ch.unmeasured) == 6
+    assert va.choose_preset([], "tcn").cell is None
