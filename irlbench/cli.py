@@ -349,6 +349,21 @@ def cmd_speed(args) -> int:
     return 0
 
 
+def cmd_plan(args) -> int:
+    from irlbench.protocols.plan import format_estimate, plan_protocol, progress_printer
+    from irlbench.protocols.protocol import load_protocol
+
+    estimate = plan_protocol(load_protocol(args.protocol), args.profile, args.out, workers=args.workers,
+                             remeasure=args.remeasure, calibration=committed_speed_calibration(),
+                             progress=progress_printer(sys.stderr))
+    print(format_estimate(estimate))
+    if args.json:
+        _output_folder(args.json.parent, "the plan", "--json")
+        args.json.write_text(json.dumps(estimate.to_json(), indent=1, default=str) + "\n")
+        print(f"plan written to {args.json}")
+    return 0
+
+
 def cmd_agreement(args) -> int:
     from irlbench.tools.xmagical_agreement import run_agreement
 
@@ -427,6 +442,16 @@ def build_parser() -> argparse.ArgumentParser:
                              "(as long as the original fits took); without it such measurements are skipped")
         out_arg(sp)
         sp.set_defaults(fn=fn)
+
+    sp = sub.add_parser("plan", help="what a protocol costs before it runs: runs, fits, env steps, updates and "
+                                     "core-hours from speeds measured on this machine (cached under --out)")
+    sp.add_argument("protocol", help="protocol name or path to a .toml file")
+    sp.add_argument("--profile", default="smoke", choices=["smoke", "small", "paper"])
+    sp.add_argument("--workers", type=int, help="cores the wall hours assume (default: this machine's)")
+    sp.add_argument("--remeasure", action="store_true", help="time every rate again (default: reuse the cached ones)")
+    sp.add_argument("--json", type=Path, metavar="FILE", help="also write the plan, its rates and totals as JSON")
+    out_arg(sp)
+    sp.set_defaults(fn=cmd_plan)
 
     sp = sub.add_parser("train-experts", help="train SAC experts on the env reward (demonstrator 'sac')")
     sp.add_argument("task", help="task spec, e.g. xmagical/sweep-to-top:longstick:diverse")
