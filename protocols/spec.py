@@ -173,6 +173,10 @@ class RunSpec:
         for key in RL_LABELS:
             del d["rl"][key]
         d["code"] = RUN_CODE_VERSION
+        from irlbench.tasks import task_code
+
+        if task_code(self.task) != 1:  # the env's family changed what runs on it: another run (version 1: as before)
+            d["task_code"] = task_code(self.task)
         return d
 
     @property

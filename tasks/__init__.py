@@ -30,6 +30,19 @@ registry.register("xarm/peg-in-box", "irlbench.tasks.xarm.peg_in_box:PegInBoxTas
 registry.register("mujoco/state-pusher", "irlbench.tasks.pusher.state_pusher:StatePusherTask")
 registry.register("xmagical/sweep-to-top", "irlbench.tasks.xmagical.sweep_to_top:SweepToTopTask")
 
+TASK_CODE: dict[str, int] = {
+    "xmagical/sweep-to-top": 2,  # 2: the finger motor's dead band and squares' vertex order as the original (issue 21)
+}
+"""A task family's code version: bump it when a change to the family's env, experts or demonstrators changes what
+runs on it, so demo recipes, fit keys and run ids on its tasks change (and nothing computed before is reused). A
+family not listed is at version 1, which leaves every id as it was before versions existed."""
+
+
+def task_code(spec: str | TaskSpec) -> int:
+    """The code version of ``spec``'s task family (:data:`TASK_CODE`); cheap: imports no env."""
+    return TASK_CODE.get(TaskSpec.parse(spec).task, 1)
+
+
 # gymnasium ids: entry points are "module:Class" strings, imported at gym.make (the env's module is the
 # task's: a Task's ``gym_id`` names the same id, which the tests check).
 GYM_ENVS: dict[str, dict[str, Any]] = {
@@ -72,6 +85,7 @@ register_gym_envs()
 
 __all__ = [
     "GYM_ENVS",
+    "TASK_CODE",
     "ConfigError",
     "CorruptFileError",
     "IrlbenchError",

@@ -166,7 +166,12 @@ class DemoRequest:
         object.__setattr__(self, "views", tuple(self.views))
 
     def recipe(self) -> str:
-        return content_hash({**asdict(self), "code": DEMO_CODE_VERSION, "format": FORMAT_VERSION})
+        from irlbench.tasks import task_code
+
+        d = {**asdict(self), "code": DEMO_CODE_VERSION, "format": FORMAT_VERSION}
+        if task_code(self.spec) != 1:
+            d["task_code"] = task_code(self.spec)
+        return content_hash(d)
 
     def command(self) -> str:
         return f"irlbench demos {self.spec} --n {self.n} --seed {self.seed}" + (
@@ -220,6 +225,11 @@ class DemoSelection:
             d["detector"] = [list(kv) for kv in self.detector]
         if self.subset_seed is None:
             del d["subset_seed"]
+        from irlbench.tasks import task_code
+
+        codes = {spec: task_code(spec) for spec in self.specs if task_code(spec) != 1}
+        if codes:  # a family's new code is another selection (its fits are refitted); version 1: as before
+            d["task_code"] = codes
         return d
 
     def order(self, pool: int) -> np.ndarray:

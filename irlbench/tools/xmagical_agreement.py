@@ -8,7 +8,9 @@ repository root), with ``pip install x-magical==0.0.4`` (pymunk 5.6, gym 0.26), 
 ``xmagical_reference_probe.py`` there on the same layouts and action sequences as ours, and compares:
 
 1. reset-state distributions (robot pose, common block y, slot use) and the state function on equal layouts;
-2. the robot's pose after identical open-loop action sequences, without and with contacts;
+2. the robot's pose after identical open-loop action sequences, without and with contacts, and (2b) step by step
+   under contact: many seeded sequences per embodiment that turn and drive the end effector into blocks and walls,
+   with a tolerance on the worst step of the first 16 after contact begins;
 3. the final score of the same scripted policy (``controller.Sweeper``) on the same layouts;
 4. the rendered layout at 384 x 384 (pixel agreement, per-object overlap and centroids);
 5. speed: env steps/s of the original's State and Pixels envs and ours, in the same run.
@@ -127,6 +129,121 @@ def our_open_loop(case: dict) -> dict:
             "debris": [[d.body.position.x, d.body.position.y, d.body.angle] for d in env.world.debris]}
 
 
+def _touching(env) -> bool:
+    """Whether any of the robot's bodies (body, fingers) has a contact with a block or a wall right now."""
+    robot = env.world.robot
+    found: list = []
+    for body in (robot.body, *robot.fingers):
+        body.each_arbiter(lambda arb: found.append(arb) if arb.contact_point_set.points else None)
+    return bool(found)
+
+
+def contact_onset(case: dict) -> int | None:
+    """The first step (1-based; pose index) after which the robot touches something in our env, else None."""
+    env = _env(case["embodiment"])
+    env.reset(seed=0, options={"debris_poses": case["debris"]})
+    for t, a in enumerate(case["actions"], 1):
+        env.step(np.asarray(a, np.float64))
+        if _touching(env):
+            return t
+    return None
+
+
+CONTACT_CASES = 32
+"""Sequences per embodiment in check 2b (8 with ``--quick``)."""
+CONTACT_STEPS = 40
+CONTACT_WINDOW = 16
+"""Check 2b compares every step from the first contact to 16 steps after it (the sequences are 40 steps, 5 s)."""
+CONTACT_STYLES = ("row", "scattered", "press", "wall")
+
+
+def _contact_actions(rng: np.random.Generator, dim: int, style: str) -> np.ndarray:
+    """Segments of 2-7 steps: drives with a turn offset, turns on the spot, and (``press``) long straight pushes."""
+    a = np.zeros((CONTACT_STEPS, dim))
+    t = 0
+    if style == "press":  # turn a little, then drive on into whatever is ahead (or behind) and keep pressing
+        k = int(rng.integers(2, 5))
+        a[:k, 0], a[:k, 1] = rng.uniform(-0.1, 0.2), rng.uniform(-0.8, 0.8)
+        a[k:, 0] = rng.choice([-1.0, 1.0], p=[0.25, 0.75]) * rng.uniform(0.5, 1.0)
+        a[k:, 1] = rng.uniform(-0.08, 0.08, CONTACT_STEPS - k)
+        t = CONTACT_STEPS
+    while t < CONTACT_STEPS:
+        n = int(rng.integers(2, 8))
+        if rng.random() < 0.4:  # turn on the spot (or nearly)
+            speed, turn = rng.uniform(-0.15, 0.3), rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 1.5)
+        else:  # drive, turning as it goes
+            speed, turn = rng.uniform(0.4, 1.0), rng.uniform(-0.5, 0.5)
+        a[t:t + n, 0], a[t:t + n, 1] = speed, turn
+        t += n
+    if dim == 3:  # the gripper opens and closes at random, segment by segment
+        for t0 in range(0, CONTACT_STEPS, 5):
+            a[t0:t0 + 5, 2] = rng.uniform(-1, 1)
+    return a
+
+
+def _contact_layout(rng: np.random.Generator, env, style: str) -> list[list[float]]:
+    """Block poses: a TestLayout row (``row``, ``press``), blocks anywhere ahead at any angle (``scattered``), or
+    blocks against the arena's walls (``wall``), drawn again until no block overlaps the robot or another block."""
+    from irlbench.tasks.xmagical import entities as E
+
+    while True:
+        if style in ("row", "press"):
+            env.reset(seed=int(rng.integers(1 << 30)))
+            return [list(p) for p in env.layout.debris]
+        if style == "scattered":
+            deb = [[rng.uniform(-0.9, 0.9), rng.uniform(-0.3, 0.6), rng.uniform(-np.pi, np.pi)] for _ in range(3)]
+        else:
+            edge = E.ARENA_HALF - 0.12
+            deb = [[rng.uniform(-0.9, 0.9), edge, 0.0], [-edge, rng.uniform(-0.9, 0.3), 0.0],
+                   [edge, rng.uniform(-0.9, 0.3), rng.uniform(-0.3, 0.3)]]
+        xy = np.array([d[:2] for d in deb])
+        apart = min(np.hypot(*(xy[i] - xy[j])) for i in range(3) for j in range(i)) > 0.36
+        env.reset(seed=0, options={"debris_poses": deb})
+        left, bottom, right, top = env.world.agent_bb()
+        clear = all(b[0] > right + 0.02 or b[2] < left - 0.02 or b[1] > top + 0.02 or b[3] < bottom - 0.02
+                    for b in (d.bb() for d in env.world.debris))
+        if apart and clear:
+            return [[float(v) for v in d] for d in deb]
+
+
+def make_contact_cases(n_per_emb: int, seed: int = 21) -> list[dict]:
+    """``n_per_emb`` seeded sequences per embodiment, styles in turn, each kept only if the robot touches a block or
+    a wall early enough in our env that 16 steps of contact history follow (``onset`` holds that step)."""
+    from irlbench.tasks.xmagical import entities as E
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for emb in EMBS:
+        dim = E.EMBODIMENTS[emb].action_dim
+        env = _env(emb)
+        k = 0
+        while sum(c["embodiment"] == emb for c in out) < n_per_emb:
+            style = CONTACT_STYLES[k % len(CONTACT_STYLES)]
+            k += 1
+            case = {"embodiment": emb, "kind": style, "debris": _contact_layout(rng, env, style),
+                    "actions": _contact_actions(rng, dim, style).tolist()}
+            onset = contact_onset(case)
+            if onset is not None and onset + CONTACT_WINDOW <= CONTACT_STEPS:
+                out.append({**case, "onset": onset})
+    return out
+
+
+def compare_contact(cases: list[dict], ref_results: list[dict]) -> dict:
+    """Per embodiment: per sequence, the worst robot position and heading (cos, sin) error over the contact window
+    (the step contact begins and the 16 after it) and over the whole sequence, and the blocks' worst error."""
+    rows: dict = {}
+    for case, ref in zip(cases, ref_results):
+        ours = our_open_loop(case)
+        pa, pb = np.array(ours["poses"]), np.array(ref["poses"])
+        pos = np.hypot(*(pa[:, :2] - pb[:, :2]).T)
+        head = np.maximum(np.abs(np.cos(pa[:, 2]) - np.cos(pb[:, 2])), np.abs(np.sin(pa[:, 2]) - np.sin(pb[:, 2])))
+        w = slice(case["onset"], case["onset"] + CONTACT_WINDOW + 1)
+        deb = float(np.hypot(*(np.array(ours["debris"])[:, :2] - np.array(ref["debris"])[:, :2]).T).max())
+        rows.setdefault(case["embodiment"], []).append(
+            (float(pos[w].max()), float(head[w].max()), float(pos.max()), float(head.max()), deb, case["kind"]))
+    return rows
+
+
 def our_policy(case: dict) -> float:
     from irlbench.tasks.xmagical.controller import Sweeper, SweepParams
 
@@ -199,6 +316,7 @@ def make_cases(quick: bool = False) -> dict:
             turn[:, 0] = rng.uniform(-0.2, 0.3, 6)
             out["render"].append({"embodiment": emb, "debris": [list(p) for p in env.layout.debris],
                                   "actions": [] if k == 0 else turn.tolist()})
+    out["contact"] = make_contact_cases(8 if quick else CONTACT_CASES)
     return out
 
 
@@ -297,7 +415,8 @@ def compare_render(cases: list[dict], frames: np.ndarray) -> list[tuple]:
 # --- the report -----------------------------------------------------------------------------------------------
 
 TOL = {
-    "free_pos": 1e-4, "free_ang": 1e-3, "contact_pos_median": 0.05, "score": 0.1, "pixels": 0.97,
+    "free_pos": 1e-4, "free_ang": 1e-3, "contact_pos_median": 0.05, "contact_worst": 0.05, "score": 0.1,
+    "pixels": 0.97,
     "iou_robot": 0.8, "iou_blocks": 0.95, "centroid": 2.0, "state_fn": 1e-5,
 }
 
@@ -350,6 +469,7 @@ def run_agreement(out: Path, venv: Path | None = None, quick: bool = False, rese
         request = {
             "resets": {"embodiments": list(EMBS), "n": n_resets},
             "open_loop": {"cases": cases["open_loop"]},
+            "contact": {"cases": cases["contact"]},
             "policy": {"cases": cases["policy"], "controller_path": str(controller_path())},
             "render": {"cases": cases["render"], "frames_path": frames_path},
         }
@@ -379,7 +499,8 @@ def run_agreement(out: Path, venv: Path | None = None, quick: bool = False, rese
         f"(shared), Python {platform.python_version()}. Reference probe time: {probe_s:.0f} s.",
         "",
         "Both envs are TestLayout (`SweepToTop-<Emb>-State-Allo-TestLayout-v0`), i.e. our `standard` variant. "
-        "Layouts are imposed on the original by setting its block bodies' poses after `reset`.",
+        "Layouts are imposed on the original through its own block factory (`_make_shape` is given the poses during "
+        "`reset`), so its blocks enter the physics space where they start, as in any of its resets.",
         "",
         "## 1. Reset-state distributions",
         "",
@@ -420,6 +541,45 @@ def run_agreement(out: Path, venv: Path | None = None, quick: bool = False, rese
         sec.append(f"| {emb} | {kind} | {len(r)} | {np.median(r[:, 0]):.2e} / {r[:, 0].max():.2e} | "
                    f"{np.median(r[:, 1]):.2e} / {r[:, 1].max():.2e} | {np.median(r[:, 2]):.2e} / "
                    f"{r[:, 2].max():.2e} | {'PASS' if good else 'FAIL'} |")
+    n_contact = len(cases["contact"]) // len(EMBS)
+    sec += ["", "### 2b. Contact, step by step", "",
+            f"{n_contact} seeded open-loop sequences per embodiment, {CONTACT_STEPS} steps each, in four styles in "
+            "turn: *row* (a TestLayout row; drives with a turn offset alternate with turns on the spot), "
+            "*scattered* (blocks anywhere ahead at any angle, same kind of actions), *press* (a short turn, then a "
+            "long push forward or backward into the row or a wall, nearly straight) and *wall* (blocks against the "
+            "walls, turns and drives). The gripper opens and closes at random. A sequence is kept only if the robot "
+            f"(body or fingers) touches a block or a wall in our env early enough that {CONTACT_WINDOW} steps "
+            "follow; both envs start from the same layout, built with the blocks in place (the original's own "
+            "block factory is given the poses), and take the same actions. Errors are compared at every step from "
+            f"the one where contact begins to {CONTACT_WINDOW} steps after it; the table gives the **worst** step "
+            "of the worst sequence (robot position, and heading as the larger of |d cos|, |d sin|), also over the "
+            "whole sequence, and how many sequences agree to 1e-6 all along.",
+            "",
+            f"Tolerance: {TOL['contact_worst']} on both, at every step of the window of every sequence. Why this "
+            "and not zero: both engines run the same Chipmunk 7 solver with the same bodies, joints, shapes "
+            "(vertex order included), frictions, slop, iterations and step, so free motion agrees to 1e-15 "
+            "(check 2) and most contact sequences agree to round-off too. But the two builds (pymunk 5.6 and 7.3) "
+            "round differently in the last bit, and a few discrete choices in Chipmunk turn on exact ties: the "
+            "bounding-volume tree's insertion cost (three equal blocks on one line tie), which decides which shape "
+            "of a colliding pair comes first, and so the order of the pair's two contact points in the "
+            "sequential-impulse solver. With 10 iterations the solver does not converge, so a reversed order "
+            "splits one substep's impulse differently, by about 1% of a push; pushing amplifies it, a few "
+            "millimetres a second (the worst seen in development: 0.023 in heading within 16 steps, one wall "
+            "sequence of the medium stick). 0.05 is twice that and a quarter of the robot's radius, and it "
+            "catches what issue 21 was about: with the blocks moved into place after the original's reset (how "
+            "this tool imposed layouts before), its tree is built around other poses, pairs come out the other "
+            "way round, and the gripper's heading parts by 0.25 within 16 steps on these sequences; without the "
+            "finger motors' dead band only 10 of 32 gripper sequences agree to 1e-6 (29 with it).", "",
+            "| embodiment | n | worst pos err, contact window | worst heading err, contact window | "
+            "worst pos / heading err, whole sequence | block pos err at end (max) | equal to 1e-6 | pass |",
+            "|---|---|---|---|---|---|---|---|"]
+    for emb, rows in compare_contact(cases["contact"], ref["contact"]).items():
+        r = np.array([row[:5] for row in rows])
+        good = r[:, 0].max() <= TOL["contact_worst"] and r[:, 1].max() <= TOL["contact_worst"]
+        ok &= bool(good)
+        same = int(np.sum((r[:, 2] < 1e-6) & (r[:, 3] < 1e-6)))
+        sec.append(f"| {emb} | {len(r)} | {r[:, 0].max():.2e} | {r[:, 1].max():.2e} | {r[:, 2].max():.2e} / "
+                   f"{r[:, 3].max():.2e} | {r[:, 4].max():.2e} | {same}/{len(r)} | {'PASS' if good else 'FAIL'} |")
     sec += ["", "## 3. Score of the same scripted policy", "",
             "The scripted controller (`tasks/xmagical/controller.py`, default `SweepParams`, deterministic) runs "
             "closed-loop in both envs on the same layouts for the full horizon; the final score is the "

@@ -1,10 +1,11 @@
 """Measure the original x-magical 0.0.4 (run by ``xmagical_agreement`` inside the reference venv, never imported).
 
 Usage: ``<ref-venv>/bin/python xmagical_reference_probe.py request.json result.json``. The request names the
-checks to run (``resets``, ``open_loop``, ``policy``, ``render``, ``speed``); the result holds plain numbers (and,
-for ``render``, the path of an ``.npz`` of frames). It uses only the original's public objects (env, bodies) and
-imports from irlbench only ``tasks/xmagical/controller.py``, by the file path the request gives
-(``policy.controller_path``), for the shared scripted policy: the reference venv has no irlbench installed.
+checks to run (``resets``, ``open_loop``, ``contact``, ``policy``, ``render``, ``speed``); the result holds plain
+numbers (and, for ``render``, the path of an ``.npz`` of frames). It uses only the original's public objects (env,
+bodies, and its block factory ``_make_shape``, through which layouts are imposed) and imports from irlbench only
+``tasks/xmagical/controller.py``, by the file path the request gives (``policy.controller_path``), for the shared
+scripted policy: the reference venv has no irlbench installed.
 """
 
 from __future__ import annotations
@@ -40,19 +41,31 @@ def _debris_bodies(u):
 
 
 def _reset(env, seed: int, debris=None):
+    """Seeded reset; ``debris`` (3 x (x, y, angle)) replaces the blocks' poses as the env builds them.
+
+    The poses go in through the env's own block factory (``_make_shape``), so the blocks enter the space where
+    they will start, as in any reset of the original. Moving them after ``reset`` instead would leave
+    Chipmunk's broad-phase tree built around the drawn poses: on the first step it reinserts the moved
+    leaves, the tree takes another shape, and colliding pairs come out of it with the two shapes the other way
+    round, which reverses the order of their contact points and so what the solver does with them.
+    """
     u = env.unwrapped
     u.seed(seed)
-    obs = env.reset()
-    if debris is not None:
-        for body, (x, y, a) in zip(_debris_bodies(u), debris):
-            body.position = (x, y)
-            body.angle = a
-            body.velocity = (0.0, 0.0)
-            body.angular_velocity = 0.0
-        for s in u._space.shapes:
-            s.cache_bb()
-        obs = u.get_state()
-    return obs
+    if debris is None:
+        return env.reset()
+    poses = iter(debris)
+    make_shape = type(u)._make_shape
+
+    def imposed(self, **kwargs):
+        x, y, a = next(poses)
+        return make_shape(self, **{**kwargs, "init_pos": (x, y), "init_angle": a})
+
+    u._make_shape = imposed.__get__(u)
+    try:
+        env.reset()
+    finally:
+        del u._make_shape
+    return u.get_state()
 
 
 def _pose(u):
@@ -106,6 +119,11 @@ def open_loop(req):
             states.append([float(v) for v in obs])
         out.append({"poses": poses, "states": states, "debris": _debris_poses(u)})
     return out
+
+
+def contact(req):
+    """The step-by-step contact check's sequences: open loop, as ``open_loop``."""
+    return open_loop(req)
 
 
 def policy(req):
@@ -166,7 +184,7 @@ def main() -> None:
     req = json.loads(open(sys.argv[1]).read())
     res = {"versions": {"xmagical": getattr(xmagical, "__version__", "0.0.4"),
                         "pymunk": __import__("pymunk").version, "gym": gym.__version__, "python": sys.version}}
-    for name in ("resets", "open_loop", "policy", "render", "speed"):
+    for name in ("resets", "open_loop", "contact", "policy", "render", "speed"):
         if name in req:
             res[name] = globals()[name](req[name])
     tmp = sys.argv[2] + ".tmp"

@@ -60,7 +60,10 @@ FINGER_MASS = 0.125
 FINGER_FRICTION = 5.0
 FINGER_MOTOR_MAX_FORCE = 4.0
 FINGER_GAIN = 10.0
-"""Finger motor rate = clip(10 * (angle - target), -1, 1) rad/s, set every substep (measured on the original)."""
+FINGER_RATE_DEADBAND = 1e-4
+"""Finger motor rate = clip(10 * (angle - target), -1, 1) rad/s, set every substep, and 0 where its size is below
+FINGER_RATE_DEADBAND (as in the original: without the dead band a finger at rest against its limit keeps a tiny
+rate, which moves the solver's warm start and, through the gripper's contacts, its pushes)."""
 FINGER_PIVOT = (0.09, 0.02)
 """Where the left finger (mirrored for the right) is pinned, in the robot frame (x = -0.09 for the left)."""
 

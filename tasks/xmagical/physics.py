@@ -69,6 +69,12 @@ except (ImportError, AttributeError):  # another pymunk: the public API, slower
         space.step(dt)
 
 
+def _finger_rate(error: float) -> float:
+    """A finger motor's rate for an angle error: clip(10 error, -1, 1), and 0 below 1e-4 (as the original)."""
+    rate = min(max(E.FINGER_GAIN * error, -1.0), 1.0)
+    return 0.0 if abs(rate) < E.FINGER_RATE_DEADBAND else rate
+
+
 class Robot:
     """The robot body, its control body and joints, and (gripper) two motorised fingers."""
 
@@ -187,8 +193,8 @@ class Robot:
         if self.motors:
             t = self.finger_target
             left, right = self.fingers
-            _set_rate(self.motors[0], min(max(E.FINGER_GAIN * (_get_angle(left) - a - t), -1.0), 1.0))
-            _set_rate(self.motors[1], min(max(E.FINGER_GAIN * (_get_angle(right) - a + t), -1.0), 1.0))
+            _set_rate(self.motors[0], _finger_rate(_get_angle(left) - a - t))
+            _set_rate(self.motors[1], _finger_rate(_get_angle(right) - a + t))
 
     def finger_width(self) -> float:
         """clip(deg(phi_L - phi_R) / 45, 0, 1): 1 open, 0 closed."""
@@ -218,6 +224,14 @@ class Debris:
         self.body.angle = pose[2]
         if geom.is_circle:
             self.shapes: list[pm.Shape] = [pm.Circle(self.body, geom.radius)]
+        elif geom.shape == "square":
+            # A box as the original makes it (Chipmunk's box constructor: vertices from the bottom-right corner,
+            # counter-clockwise, no hull pass). pm.Poly would start them at the bottom-left corner instead, and
+            # the vertex order decides which edge and contact points Chipmunk picks where two vertices tie (a
+            # face parallel to the square's: a stick on an upright block) and the contacts' ids, so the solver
+            # would visit the points in another order (seen as rare 1e-4 drifts of the long stick's pushes).
+            side = float(geom.outline[:, 0].max() - geom.outline[:, 0].min())
+            self.shapes = [pm.Poly.create_box(self.body, (side, side), geom.radius)]
         else:
             self.shapes = [pm.Poly(self.body, [tuple(v) for v in p], radius=geom.radius) for p in geom.pieces]
         for s in self.shapes:

@@ -211,3 +211,23 @@ def test_rl_fields_added_later_keep_stored_run_ids(tmp_path):
 def test_rl_flag_must_be_a_boolean(tmp_path):
     with pytest.raises(ConfigError, match=re.escape("adam_fused' must be bool, got 1")):
         load_protocol(write(tmp_path, TOY.replace("batch_size = 32", "batch_size = 32\nadam_fused = 1")))
+
+
+def test_a_task_familys_code_version_changes_its_ids_and_no_others(monkeypatch):
+    """A change to a family's env (``tasks.TASK_CODE``) must not reuse runs, fits or demo pools made before it."""
+    import irlbench.tasks as tasks
+    from irlbench.tasks.demos import DemoRequest
+
+    runs = {r.task: r for r in load_protocol("fig14").expand("smoke") if r.method == "graphirl" and r.seed == 0}
+    reach, push = runs["xarm/reach:xarm:standard"], runs["xarm/push:xarm:standard"]
+    before = {name: (r.run_id, r.work_id, r.fit.key) for name, r in (("reach", reach), ("push", push))}
+    recipe = DemoRequest(spec="xarm/reach", n=2).recipe()
+    assert tasks.task_code("xarm/reach") == 1 and tasks.task_code("xmagical/sweep-to-top:longstick") == 2
+    monkeypatch.setitem(tasks.TASK_CODE, "xarm/reach", 2)
+    assert tasks.task_code("xarm/reach:xarm:standard") == 2
+    assert all(a != b for a, b in zip(before["reach"], (reach.run_id, reach.work_id, reach.fit.key), strict=True))
+    assert before["push"] == (push.run_id, push.work_id, push.fit.key)
+    assert DemoRequest(spec="xarm/reach", n=2).recipe() != recipe
+    monkeypatch.setitem(tasks.TASK_CODE, "xarm/reach", 1)  # version 1 hashes as an unlisted family
+    assert before["reach"] == (reach.run_id, reach.work_id, reach.fit.key)
+    assert DemoRequest(spec="xarm/reach", n=2).recipe() == recipe
