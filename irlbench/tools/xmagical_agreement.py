@@ -631,7 +631,7 @@ def run_agreement(out: Path, venv: Path | None = None, quick: bool = False, rese
         sec.append(f"| {emb} | {rs['state']:.0f} | {rs['pixels']:.0f} | {ro['state']:.0f} | {ro['pixels384']:.0f} | "
                    f"{ro['pixels112']:.0f} | {r_state:.1f}x | {r384:.1f}x | {r112:.1f}x | {verdict} |")
     sec += ["", "## Known differences from the original", "",
-            "* Physics: pymunk 7.3 (Chipmunk 7) instead of 5.6; same bodies, masses, moments, frictions, joints, "
+            "* Physics: pymunk 7 (Chipmunk 7) instead of 5.6; same bodies, masses, moments, frictions, joints, "
             "solver iterations (10), slop (0.01), 8 Hz x 10 substeps. The pupils' damped rotary springs are given "
             "an unlimited max force: the original sets 0.001, which its Chipmunk ignores for springs while "
             "pymunk 7 honours it, so unlimited reproduces the original's turning (check 2).",
