@@ -353,6 +353,17 @@ def _time_fit(b: Bench) -> dict[str, float]:
     return {"fit_iter_s": per_iter, "reward_s": reward_s}
 
 
+def time_fit(fit: Any, task: str) -> dict[str, float]:
+    """Seconds per fit iteration (``fit_iter_s``) and per reward call (``reward_s``) of ``fit`` (a FitSpec) on
+    stand-in demos shaped like ``task``'s, with ``reference_speed`` beside it (``speed_ref``); a few seconds, or
+    a few iterations of an expensive fit."""
+    from irlbench.protocols.speed import reference_speed
+
+    speed = reference_speed()
+    rates = _time_fit(_fit_bench(fit, task))
+    return {**rates, "speed_ref": (speed + reference_speed()) / 2}
+
+
 def _time_sac(b: Bench) -> dict[str, float]:
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv

@@ -105,9 +105,38 @@ def measure_cell(out: Path, method: str, task: str, cell: Cell, base: dict[str, 
     return doc
 
 
+def cost_path(out: Path, method: str, task: str, cell: Cell) -> Path:
+    return record_path(out, method, task, cell).with_suffix(".cost.json")
+
+
+def estimate_cell(out: Path, method: str, task: str, cell: Cell, base: dict[str, Any] | None = None,
+                  demos: int = 0) -> dict[str, Any]:
+    """A cell's fit cost without the fit: seconds per iteration timed on stand-in demos of the cell's shape
+    (``protocols.plan.time_fit``) times its iterations. For cells whose cost alone rules them out (a ResNet-18
+    fit on these cores); the record (``<slug>.cost.json``) has no measures, and a full measurement replaces it."""
+    from irlbench.protocols.plan import time_fit
+
+    run = run_spec(method, task, cell, base, demos)
+    rates = time_fit(run.fit, run.task)
+    iterations = dict(run.method_config)["iterations"]
+    doc = {"method": method, "task": task, "cell": cell.name, "changes": dict(cell.changes),
+           "config": dict(run.method_config), "fit_key": run.fit.key, "demos": run.demos.n, "estimated": True,
+           "fit_seconds": rates["fit_iter_s"] * iterations, "fit_iter_s": rates["fit_iter_s"],
+           "fit_speed_ref": rates["speed_ref"], "values": {},
+           "measured": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+    write_json(cost_path(out, method, task, cell), doc)
+    return doc
+
+
 def read_cells(out: Path) -> list[dict[str, Any]]:
+    """Every cell's record: a full measurement where one exists, else a cost estimate (``estimated``)."""
     root = Path(out) / "ablations" / "vision-presets"
-    return [json.loads(p.read_text()) for p in sorted(root.glob("*/*/*.json"))] if root.exists() else []
+    if not root.exists():
+        return []
+    full = {p: json.loads(p.read_text()) for p in sorted(root.glob("*/*/*.json")) if not p.name.endswith(".cost.json")}
+    cost = [json.loads(p.read_text()) for p in sorted(root.glob("*/*/*.cost.json"))
+            if p.with_name(p.name.removesuffix(".cost.json") + ".json") not in full]
+    return [*full.values(), *cost]
 
 
 def _f(x: Any, fmt: str = ".2f") -> str:
@@ -125,8 +154,10 @@ def table(cells: list[dict[str, Any]]) -> list[str]:
         spec = "-" if g is None else (f"{g:.2f} [{v['goal_specificity_lo']:.2f}, {v['goal_specificity_hi']:.2f}]"
                                       + (" ≈ chance" if v["goal_specificity_lo"] <= 0.5 <= v["goal_specificity_hi"]
                                          else ""))
-        lines.append(f"| {c['task']} | {c['method']} | {c['cell']} | {_f(c['fit_seconds'], '.0f')} "
-                     f"| {_f(scaled, '.0f')} | {_f(v.get('tau_robot'))} | {_f(v.get('separation_robot'))} | {spec} "
+        est = "≈ " if c.get("estimated") else ""
+        lines.append(f"| {c['task']} | {c['method']} | {c['cell']}{' (cost only)' if est else ''} "
+                     f"| {est}{_f(c['fit_seconds'], '.0f')} | {est}{_f(scaled, '.0f')} | {_f(v.get('tau_robot'))} "
+                     f"| {_f(v.get('separation_robot'))} | {spec} "
                      f"| {_f(v.get('tau_mean'))} | {_f(v.get('spread'), '.3f')} | {_f(v.get('spread_centred'))} |")
     return lines
 
@@ -207,9 +238,17 @@ def choose_preset(cells: list[dict[str, Any]], method: str, tasks: tuple[str, ..
     order = sorted(complete, key=lambda name: distance_to_reference(
         {k: next(iter(complete[name].values()))["config"][k] for k in PRESET_FIELDS}))
     rejected: list[tuple[str, str]] = []
+    unfitted: list[str] = []
     for name in order:
         per = complete[name]
         seconds = float(np.median([cost(cells, per[t]) for t in tasks]))
+        if any(per[t].get("estimated") for t in tasks):  # a cost estimate only: it can rule a cell out, not in
+            if seconds > max_fit_seconds:
+                rejected.append((name, f"fit ≈ {seconds:.0f} s > {max_fit_seconds:.0f} s (estimated from timed "
+                                       f"iterations; not fitted)"))
+            else:
+                unfitted.append(name)
+            continue
         spreads = [per[t]["values"].get("spread_centred") or 0.0 for t in tasks]
         why = []
         if seconds > max_fit_seconds:
@@ -223,9 +262,9 @@ def choose_preset(cells: list[dict[str, Any]], method: str, tasks: tuple[str, ..
                     why.append(f"{label} {_f(a)} vs the cpu preset's {_f(b)}")
         if not why:
             config = {k: next(iter(per.values()))["config"][k] for k in PRESET_FIELDS}
-            return Choice(method, name, config, tuple(rejected), unmeasured)
+            return Choice(method, name, config, tuple(rejected), (*unmeasured, *unfitted))
         rejected.append((name, "; ".join(why)))
-    return Choice(method, None, {}, tuple(rejected), unmeasured)
+    return Choice(method, None, {}, tuple(rejected), (*unmeasured, *unfitted))
 
 
 def choice_lines(cells: list[dict[str, Any]]) -> list[str]:
@@ -259,10 +298,14 @@ def choice_lines(cells: list[dict[str, Any]]) -> list[str]:
 def write_report(out: Path, folder: Path) -> Path:
     cells = read_cells(out)
     folder.mkdir(parents=True, exist_ok=True)
-    measured = {(c["task"], c["method"], c["cell"]) for c in cells}
+    measured = {(c["task"], c["method"], c["cell"]) for c in cells if not c.get("estimated")}
+    estimated = sum(bool(c.get("estimated")) for c in cells)
     missing = [(t, m, c.name) for t in TASKS for m in METHODS for c in CELLS if (t, m, c.name) not in measured]
     lines = ["# Vision presets: a measured ablation (issue 20)", "", __doc__.split("\n\n")[1].replace("\n", " "), "",
-             f"{len(cells)} of {len(TASKS) * len(METHODS) * len(CELLS)} cells measured (profile `small`'s demos: the "
+             f"{len(measured)} of {len(TASKS) * len(METHODS) * len(CELLS)} cells measured"
+             + (f", {estimated} more timed only (*cost only*: seconds per iteration timed on stand-in demos of the "
+                f"cell's shape, `protocols.plan.time_fit`, times its iterations; ≈ marks the estimate)"
+                if estimated else "") + " (profile `small`'s demos: the "
              "full hand-demo pool, 64 px unless the cell says otherwise; fit seed 0, one fit per cell: a cell's "
              "numbers carry that fit's luck). *fit s*: the fit's own seconds on this 2-core machine (other work "
              "beside it); *fit s at 573*: scaled to the environment notes' machine speed (573 reference updates/s, "
@@ -287,11 +330,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--cells", default="", help="comma-separated cell slugs (default: all), e.g. base")
     ap.add_argument("--write", type=Path, default=None, help="write the table into this folder and stop")
+    ap.add_argument("--cost-only", action="store_true",
+                    help="time a few fit iterations of each selected cell instead of fitting it (cells whose cost "
+                         "alone rules them out); a full measurement later replaces the estimate")
     args = ap.parse_args(argv)
     if args.write is not None:
         print(f"table written to {write_report(args.out, args.write)}")
         return 0
     wanted = [c for c in CELLS if not args.cells or c.slug in args.cells.split(",")]
+    if args.cost_only:
+        todo = [(t, m, c) for t in args.tasks.split(",") for m in args.methods.split(",") for c in wanted
+                if not record_path(args.out, m, t, c).exists() and not cost_path(args.out, m, t, c).exists()]
+        for i, (task, method, cell) in enumerate(todo):
+            doc = estimate_cell(args.out, method, task, cell)
+            print(f"[{i + 1}/{len(todo)}] {task} {method} {cell.name}: {doc['fit_iter_s']:.2f} s per iteration, "
+                  f"fit ≈ {doc['fit_seconds']:.0f} s (cost only)", flush=True)
+        return 0
     todo = [(t, m, c) for t in args.tasks.split(",") for m in args.methods.split(",") for c in wanted
             if not record_path(args.out, m, t, c).exists()]
     print(f"vision presets: {len(todo)} cells to measure ({content_hash([x[2].slug for x in todo], 8)})", flush=True)

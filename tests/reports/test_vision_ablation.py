@@ -90,3 +90,32 @@ def test_cells_measured_on_one_task_only_are_not_candidates():
     ch = va.choose_preset(cells, "xirl")
     assert ch.cell == va.CELLS[0].name and len(ch.unmeasured) == 6
     assert va.choose_preset([], "tcn").cell is None
+
+
+def test_a_cost_only_cell_is_timed_without_a_fit_and_a_full_measurement_replaces_it(tmp_path):
+    resnet = next(c for c in va.CELLS if c.changes == (("encoder", "resnet18"),))
+    doc = va.estimate_cell(tmp_path, "xirl", "xarm/reach", resnet, base=TINY, demos=3)
+    assert doc["estimated"] and doc["values"] == {} and doc["fit_iter_s"] > 0 and doc["fit_speed_ref"] > 0
+    assert doc["fit_seconds"] == doc["fit_iter_s"] * TINY["iterations"]
+    assert va.cost_path(tmp_path, "xirl", "xarm/reach", resnet).exists()
+    assert not va.record_path(tmp_path, "xirl", "xarm/reach", resnet).exists()  # a resumed run still fits it
+    report = va.write_report(tmp_path, tmp_path / "table").read_text()
+    assert "0 of" in report and "1 more timed only" in report and "ResNet-18 (the reference's encoder, random " \
+        "init) (cost only) | ≈ " in report
+    full = {**doc, "estimated": False, "values": {"tau_robot": 0.1}}
+    va.write_json(va.record_path(tmp_path, "xirl", "xarm/reach", resnet), full)
+    cells = va.read_cells(tmp_path)
+    assert len(cells) == 1 and not cells[0]["estimated"]
+
+
+def test_an_estimated_cost_rules_a_cell_out_but_never_in():
+    cells = _cells()
+    for c in cells:
+        if c["changes"].get("encoder") == "resnet18":
+            c["estimated"], c["values"] = True, {}
+    slow = [{**c, "fit_seconds": 5000.0} if c.get("estimated") else c for c in cells]
+    ch = va.choose_preset(slow, "xirl")
+    assert ch.cell == "lr 1e-5 (the reference's)"
+    assert dict(ch.rejected)["ResNet-18, lr 1e-4, wd 1e-4"].startswith("fit ≈ 5000 s > 300 s (estimated")
+    cheap = va.choose_preset(cells, "xirl")  # estimated within the bound: not a candidate until it is fitted
+    assert cheap.cell == "lr 1e-5 (the reference's)" and "ResNet-18, lr 1e-4, wd 1e-4" in cheap.unmeasured
