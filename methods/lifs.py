@@ -38,11 +38,12 @@ import torch.nn.functional as F
 from irlbench.methods.base import LogFn, RewardLearner
 from irlbench.methods.nets.encoders import (
     VISION_BUDGETS,
-    VISION_PRESETS,
     FrameEmbeddingModel,
     UNetDecoder,
     VisionConfig,
+    cpu_preset,
     init_encoder,
+    vision_presets,
 )
 from irlbench.methods.nets.frames import demo_videos, video_batch
 from irlbench.methods.nets.optim import adam_step
@@ -127,7 +128,10 @@ class LIFSLearner(RewardLearner):
     name = "lifs"
     consumes = frozenset({"frames"})
     config_cls = LIFSConfig
-    presets = VISION_PRESETS
+    presets = vision_presets(cpu_preset(1e-5, 1e-4, (
+        "the reference's optimizer on the small CNN: no setting measured gives LIFS a reward that ranks the "
+        "robot's progress (τ robot <= 0.09 in every cell), so the rule takes the one closest to the reference; "
+        "its 1000 iterations at ``small`` are 1/8 of the reference's")))
     budget_fields = VISION_BUDGETS
     model_cls = LIFSModel
 

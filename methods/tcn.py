@@ -36,10 +36,11 @@ import torch
 from irlbench.methods.base import LogFn, RewardLearner
 from irlbench.methods.nets.encoders import (
     VISION_BUDGETS,
-    VISION_PRESETS,
     FrameEmbeddingModel,
     VisionConfig,
+    cpu_preset,
     init_encoder,
+    vision_presets,
 )
 from irlbench.methods.nets.frames import demo_videos, video_batch
 from irlbench.methods.nets.optim import adam_step
@@ -163,7 +164,10 @@ class TCNLearner(RewardLearner):
     name = "tcn"
     consumes = frozenset({"frames"})
     config_cls = TCNConfig
-    presets = VISION_PRESETS
+    presets = vision_presets(cpu_preset(1e-5, 1e-4, (
+        "the reference's optimizer on the small CNN: no setting measured gives TCN a reward that ranks the "
+        "robot's progress (τ robot <= 0.09 in every cell), so the rule takes the one closest to the reference; "
+        "its 1000 iterations at ``small`` are 1/4 of the reference's")))
     budget_fields = VISION_BUDGETS
     model_cls = TCNModel
 

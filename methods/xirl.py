@@ -41,10 +41,11 @@ import torch
 from irlbench.methods.base import LogFn, RewardLearner
 from irlbench.methods.nets.encoders import (
     VISION_BUDGETS,
-    VISION_PRESETS,
     FrameEmbeddingModel,
     VisionConfig,
+    cpu_preset,
     init_encoder,
+    vision_presets,
 )
 from irlbench.methods.nets.frames import demo_videos, video_batch
 from irlbench.methods.nets.optim import adam_step
@@ -101,7 +102,10 @@ class XIRLLearner(RewardLearner):
     name = "xirl"
     consumes = frozenset({"frames"})
     config_cls = XIRLConfig
-    presets = VISION_PRESETS
+    presets = vision_presets(cpu_preset(1e-4, 0.0, (
+        "with the reference's weight decay at this rate XIRL's embedding shrinks on Peg in Box (spread 0.001, "
+        "τ on held-out demos 0.08) and measures worse on the robot; lr 1e-5 learns too little in 1000 "
+        "iterations (τ robot -0.16, the mean over the two tasks)")))
     budget_fields = VISION_BUDGETS
     model_cls = XIRLModel
 

@@ -38,7 +38,7 @@ from irlbench.reports.figures import reward_curve_figure
 from irlbench.tasks.errors import ConfigError, CorruptFileError, UnknownNameError
 
 VISION = ("xirl", "tcn", "lifs")
-"""The vision methods: at smoke and small they run their ``cpu`` preset (small CNN, lr 3e-4, no weight decay)."""
+"""The vision methods: at smoke and small they run their ``cpu`` preset (the small CNN; methods/nets/encoders.py)."""
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,9 @@ third-person view, fit seed 0, oracle boxes: the vision methods read frames only
 expert's episodes, success/failure separation, goal specificity on Reach, the embedding's spreads) and timed.
 A fractional design: the ``cpu`` preset (small CNN, 64 px, lr 3e-4, no weight decay, 1000 iterations), then one
 factor at a time towards the reference (lr 1e-4 and 1e-5, weight decay 1e-4, 112 px, 2000 iterations,
-ResNet-18), and two corners with the reference's weight decay at lr 1e-4 (small CNN, ResNet-18): at lr 3e-4
-weight decay 1e-4 collapses the embedding, the question is whether the lower rate keeps it. Every cell is a record under
+ResNet-18), and corners with the reference's weight decay at lr 1e-4 (small CNN, ResNet-18) and at lr 1e-5 (the
+reference's optimizer on the small CNN): at lr 3e-4 weight decay 1e-4 collapses the embedding, the question is
+whether a lower rate keeps it. Every cell is a record under
 ``<out>/ablations/vision-presets/`` (resumable: a rerun measures only what is missing), and the table is
 ``reports/ablations/vision-presets.md`` (with its JSON). A cell's fit time is the model's own, with the machine's
 speed reference at the time, so cells fitted on different days compare.
@@ -56,6 +57,7 @@ CELLS = (
     Cell("112 px (the reference's)", (("image_size", 112),)),
     Cell("2000 iterations", (("iterations", 2000),)),
     Cell("lr 1e-4, wd 1e-4 (the reference's weight decay)", (("learning_rate", 1e-4), ("weight_decay", 1e-4))),
+    Cell("lr 1e-5, wd 1e-4 (the reference's optimizer)", (("learning_rate", 1e-5), ("weight_decay", 1e-4))),
     Cell("ResNet-18 (the reference's encoder, random init)", (("encoder", "resnet18"),)),
     Cell("ResNet-18, lr 1e-4, wd 1e-4", (("encoder", "resnet18"), ("learning_rate", 1e-4), ("weight_decay", 1e-4))),
 )
@@ -299,7 +301,8 @@ def write_report(out: Path, folder: Path) -> Path:
     cells = read_cells(out)
     folder.mkdir(parents=True, exist_ok=True)
     measured = {(c["task"], c["method"], c["cell"]) for c in cells if not c.get("estimated")}
-    estimated = sum(bool(c.get("estimated")) for c in cells)
+    timed = {(c["task"], c["method"], c["cell"]) for c in cells if c.get("estimated")}
+    estimated = len(timed)
     missing = [(t, m, c.name) for t in TASKS for m in METHODS for c in CELLS if (t, m, c.name) not in measured]
     lines = ["# Vision presets: a measured ablation (issue 20)", "", __doc__.split("\n\n")[1].replace("\n", " "), "",
              f"{len(measured)} of {len(TASKS) * len(METHODS) * len(CELLS)} cells measured"
@@ -316,7 +319,7 @@ def write_report(out: Path, folder: Path) -> Path:
              "", *table(cells), "", *choice_lines(cells)]
     if missing:
         lines += ["Not measured yet (`python -m irlbench.tools.vision_ablation --out reports/results` resumes):", "",
-                  *[f"- {t} / {m} / {c}" for t, m, c in missing], ""]
+                  *[f"- {t} / {m} / {c}{' (timed only)' if (t, m, c) in timed else ''}" for t, m, c in missing], ""]
     path = folder / "vision-presets.md"
     path.write_text("\n".join(lines))
     write_json(folder / "vision-presets.json", {"cells": cells, "missing": [list(x) for x in missing]})

@@ -391,16 +391,28 @@ class VisionConfig:
         check_vision_config(self, self.method)
 
 
-CPU_PRESET = Preset("cpu", {"encoder": "small_cnn", "learning_rate": 3e-4, "weight_decay": 0.0}, (
-    "the small CNN from scratch at lr 3e-4 without weight decay, for CPU budgets: from scratch the paper's 1e-5 "
-    "learns nothing in a CPU budget; 1e-3 converged in some seeds and stalled in others, 3e-4 was the steadier "
-    "(measured on xArm Reach, issue 3); with the raised rate, Adam's L2 term at the paper's 1e-4 outweighs the "
-    "losses' small gradients at initialisation"))
 PAPER_PRESET = Preset("paper", {}, (
     "the reference's settings (ResNet-18, lr 1e-5, weight decay 1e-4), randomly initialised: no ImageNet "
     "weights are downloaded here (a local file can be given as pretrained_weights)"))
-VISION_PRESETS = {"paper": PAPER_PRESET, "cpu": CPU_PRESET}
-"""The presets of every vision method."""
+ABLATION = "reports/ablations/vision-presets.md"
+"""The measured ablation the ``cpu`` presets are chosen from (``irlbench.tools.vision_ablation``, issue 20)."""
+
+
+def cpu_preset(learning_rate: float, weight_decay: float, why: str) -> Preset:
+    """A vision method's ``cpu`` preset: the small CNN from scratch (ResNet-18 fits take 4x or more the time a
+    ``small`` fit may on these cores) at the learning rate and weight decay its row of the ablation chose."""
+    return Preset("cpu", {"encoder": "small_cnn", "learning_rate": learning_rate, "weight_decay": weight_decay},
+                  f"the small CNN from scratch at lr {learning_rate:g}, weight decay {weight_decay:g}: chosen by the "
+                  f"measured ablation ({ABLATION}) as the setting closest to the reference's that fits in its time "
+                  f"bound, does not collapse and measures no worse than lr 3e-4 without weight decay on the robot; "
+                  f"{why}")
+
+
+def vision_presets(cpu: Preset) -> dict[str, Preset]:
+    """A vision method's presets: the reference's (``paper``) and its ``cpu`` one."""
+    return {"paper": PAPER_PRESET, "cpu": cpu}
+
+
 VISION_BUDGETS = frozenset({"iterations", "log_every", "image_size"})
 """A vision method's budgets: optimizer steps, logging, and the resolution (cost grows with its square)."""
 

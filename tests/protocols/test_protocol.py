@@ -69,8 +69,10 @@ def test_builtin_vision_presets_give_the_cpu_settings():
     proto = load_protocol("fig14")
     xirl = next(r for r in proto.expand("small") if r.method == "xirl")
     assert xirl.preset == "cpu" and proto.preset_of("xirl", "paper") == "paper"
-    assert dict(xirl.method_config) == {"encoder": "small_cnn", "learning_rate": 3e-4, "weight_decay": 0.0,
+    assert dict(xirl.method_config) == {"encoder": "small_cnn", "learning_rate": 1e-4, "weight_decay": 0.0,
                                         "image_size": 64, "iterations": 1000}
+    tcn = next(r for r in proto.expand("small") if r.method == "tcn")  # each method has its own cpu preset
+    assert (dict(tcn.method_config)["learning_rate"], dict(tcn.method_config)["weight_decay"]) == (1e-5, 1e-4)
 
 
 def test_run_id_is_content_hash_and_json_round_trips(tmp_path):

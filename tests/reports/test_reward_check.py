@@ -55,7 +55,7 @@ def test_profiles_scale_budgets_only_and_are_a_valid_protocol():
     smoke = {r.method: dict(r.method_config) for r in reward_check_protocol(
         ["graphirl", "xirl"], "xarm/reach", "smoke", PROFILES["smoke"].budgets()).protocol.expand("smoke")}
     assert smoke["graphirl"]["iterations"] == 2000 and smoke["xirl"]["iterations"] == 300
-    assert smoke["xirl"]["encoder"] == "small_cnn" and smoke["xirl"]["learning_rate"] == 3e-4
+    assert smoke["xirl"]["encoder"] == "small_cnn" and smoke["xirl"]["learning_rate"] == 1e-4
 
 
 @pytest.fixture(scope="module")

@@ -49,9 +49,13 @@ def _cells(method="xirl", **per_cell):
 def test_the_closest_preset_to_the_reference_that_passes_every_condition_is_chosen():
     assert va.distance_to_reference({"encoder": "resnet18", "learning_rate": 1e-5, "weight_decay": 1e-4}) == (0, 0)
     assert va.distance_to_reference(dict(va.BASE)) == (3, math.log10(30))
-    # all equal and cheap: the ResNet-18 corner wins (only its learning rate differs from the reference)
+    # all equal and cheap: the reference's optimizer on the small CNN wins (only the encoder differs), then the
+    # ResNet-18 corner (only the learning rate differs, by a decade)
     ch = va.choose_preset(_cells(), "xirl")
-    assert ch.cell == "ResNet-18, lr 1e-4, wd 1e-4" and ch.rejected == () and ch.unmeasured == ()
+    assert ch.cell == "lr 1e-5, wd 1e-4 (the reference's optimizer)" and ch.rejected == () and ch.unmeasured == ()
+    assert ch.config == {"encoder": "small_cnn", "learning_rate": 1e-5, "weight_decay": 1e-4}
+    ch = va.choose_preset(_cells(**{"learningrate=1e-05-weightdecay=0.0001": {"spread": 0.0}}), "xirl")
+    assert ch.cell == "ResNet-18, lr 1e-4, wd 1e-4"
     assert ch.config == {"encoder": "resnet18", "learning_rate": 1e-4, "weight_decay": 1e-4}
 
 
@@ -59,6 +63,7 @@ def test_a_preset_is_rejected_for_time_collapse_or_a_worse_robot_measure_and_say
     slow = {"seconds": 2000.0}
     cells = _cells(**{"encoder=resnet18-learningrate=0.0001-weightdecay=0.0001": slow,
                       "encoder=resnet18": slow,
+                      "learningrate=1e-05-weightdecay=0.0001": {"tau": -0.2},  # learns nothing
                       "learningrate=1e-05": {"tau": -0.2},                    # learns nothing
                       "learningrate=0.0001-weightdecay=0.0001": {"spread": 0.04},  # collapses
                       "weightdecay=0.0001": {"sep": 0.3},                     # separates worse
@@ -66,7 +71,8 @@ def test_a_preset_is_rejected_for_time_collapse_or_a_worse_robot_measure_and_say
     ch = va.choose_preset(cells, "xirl")
     assert ch.cell == "lr 1e-4"  # the closest left: 3 fields off, one decade of learning rate
     why = dict(ch.rejected)
-    assert list(why) == ["ResNet-18, lr 1e-4, wd 1e-4", "lr 1e-5 (the reference's)",
+    assert list(why) == ["lr 1e-5, wd 1e-4 (the reference's optimizer)", "ResNet-18, lr 1e-4, wd 1e-4",
+                         "lr 1e-5 (the reference's)",
                          "lr 1e-4, wd 1e-4 (the reference's weight decay)", "weight decay 1e-4 (the reference's)",
                          "ResNet-18 (the reference's encoder, random init)"]  # in order of distance to the reference
     assert why["ResNet-18, lr 1e-4, wd 1e-4"].startswith("fit 2000 s > 300 s")
@@ -88,7 +94,7 @@ def test_a_cells_cost_is_the_fastest_cell_doing_the_same_arithmetic():
 def test_cells_measured_on_one_task_only_are_not_candidates():
     cells = [c for c in _cells() if not (c["changes"] and c["task"] == "xarm/peg-in-box")]
     ch = va.choose_preset(cells, "xirl")
-    assert ch.cell == va.CELLS[0].name and len(ch.unmeasured) == 6
+    assert ch.cell == va.CELLS[0].name and len(ch.unmeasured) == 7
     assert va.choose_preset([], "tcn").cell is None
 
 
@@ -109,7 +115,7 @@ def test_a_cost_only_cell_is_timed_without_a_fit_and_a_full_measurement_replaces
 
 
 def test_an_estimated_cost_rules_a_cell_out_but_never_in():
-    cells = _cells()
+    cells = _cells(**{"learningrate=1e-05-weightdecay=0.0001": {"spread": 0.0}})  # the closest small CNN collapses
     for c in cells:
         if c["changes"].get("encoder") == "resnet18":
             c["estimated"], c["values"] = True, {}
@@ -119,3 +125,18 @@ def test_an_estimated_cost_rules_a_cell_out_but_never_in():
     assert dict(ch.rejected)["ResNet-18, lr 1e-4, wd 1e-4"].startswith("fit ≈ 5000 s > 300 s (estimated")
     cheap = va.choose_preset(cells, "xirl")  # estimated within the bound: not a candidate until it is fitted
     assert cheap.cell == "lr 1e-5 (the reference's)" and "ResNet-18, lr 1e-4, wd 1e-4" in cheap.unmeasured
+
+
+def test_each_vision_methods_cpu_preset_is_the_committed_ablations_choice():
+    """The presets are chosen from the measured table: a new measurement that changes a choice fails here until the
+    method's ``cpu`` preset follows it (or the rule is changed, with its reason)."""
+    from pathlib import Path
+
+    from irlbench.methods.registry import get_learner
+
+    table = Path(__file__).resolve().parents[2] / "reports" / "ablations" / "vision-presets.json"
+    cells = json.loads(table.read_text())["cells"]
+    for method in va.METHODS:
+        choice = va.choose_preset(cells, method)
+        assert choice.cell is not None, f"{method}: no cell of the committed ablation qualifies"
+        assert dict(get_learner(method).preset("cpu").values) == choice.config, (method, choice.cell)
