@@ -156,17 +156,51 @@ def cmd_fit(args) -> int:
     return 0
 
 
+def _ray_executor(args):
+    """The Ray executor the flags ask for (``--address``, ``--workers``, ``--retries``, ``--nice``,
+    ``--setup-hook``)."""
+    from irlbench.protocols.runner import RayExecutor
+
+    return RayExecutor(address=args.address, num_cpus=args.workers, setup_hook=args.setup_hook,
+                       retries=args.retries, nice=args.nice, gpus_per_fit=args.gpus_per_fit,
+                       gpus_per_run=args.gpus_per_run)
+
+
+def ray_arguments(sp) -> None:
+    """The flags of the commands that run a protocol on Ray."""
+    from irlbench.protocols.runner import DEFAULT_RETRIES
+
+    sp.add_argument("--address", help="Ray cluster address: host:port (the head's GCS port) or ray://host:10001 "
+                                      "(Ray Client); default: $RAY_ADDRESS, else a local Ray")
+    sp.add_argument("--workers", type=int, help="local Ray CPUs (default: all cores)")
+    sp.add_argument("--serial", action="store_true", help="run in this process, without Ray")
+    sp.add_argument("--retries", type=int, default=DEFAULT_RETRIES,
+                    help="times a run is tried again when its Ray worker or node dies (default %(default)s); its "
+                         "own errors are never retried")
+    sp.add_argument("--nice", type=int, metavar="N",
+                    help="niceness of a local Ray's workers, 0-19 (default 0, as this command; give e.g. 15 to "
+                         "yield the cores to other work on a shared machine). A cluster keeps its own setting")
+    sp.add_argument("--gpus-per-fit", type=float, metavar="G",
+                    help="the share of a GPU each reward fit asks Ray for (default: 1 on a cluster with GPUs, 0 "
+                         "without); a task given a share trains on CUDA")
+    sp.add_argument("--gpus-per-run", type=float, metavar="G",
+                    help="the share of a GPU each RL run asks Ray for (default: 0.25 on a cluster with GPUs, so four "
+                         "share one; 0 without)")
+    sp.add_argument("--setup-hook", metavar="MODULE.FUNCTION",
+                    help="a function every Ray worker calls first (e.g. to register a task of your own that is not "
+                         "an installed plugin)")
+
+
 def _executor_factory(args):
     """Starts the executor the flags ask for when the runner first has work (a finished protocol starts no Ray);
     ``started`` holds it, for the caller to close."""
-    from irlbench.protocols.runner import RayExecutor, SerialExecutor
+    from irlbench.protocols.runner import SerialExecutor
 
     started: list = []
 
     def start():
         if not started:
-            started.append(SerialExecutor() if args.serial else RayExecutor(address=args.address,
-                                                                               num_cpus=args.workers))
+            started.append(SerialExecutor() if args.serial else _ray_executor(args))
             print(f"{started[0].parallelism} worker(s)", file=sys.stderr)
         return started[0]
 
@@ -178,6 +212,8 @@ def _resume_command(args, *, how: bool = True) -> str:
     ``--out`` when not the default and selection; with ``how``, also its executor flags."""
     import shlex
 
+    from irlbench.protocols.runner import DEFAULT_RETRIES
+
     parts = ["irlbench", args.command, shlex.quote(str(args.protocol)), "--profile", args.profile]
     if args.out != DEFAULT_OUT:
         parts += ["--out", shlex.quote(str(args.out))]
@@ -187,6 +223,11 @@ def _resume_command(args, *, how: bool = True) -> str:
     if how:
         parts += [f"--address {shlex.quote(args.address)}"] if args.address else []
         parts += [f"--workers {args.workers}"] if args.workers else []
+        parts += [f"--retries {args.retries}"] if args.retries != DEFAULT_RETRIES else []
+        parts += [f"--nice {args.nice}"] if args.nice is not None else []
+        parts += [f"--setup-hook {shlex.quote(args.setup_hook)}"] if args.setup_hook else []
+        parts += [f"--gpus-per-{k} {g:g}" for k, g in (("fit", args.gpus_per_fit), ("run", args.gpus_per_run))
+                  if g is not None]
         parts += [flag for flag, on in (("--serial", args.serial), ("--refit-missing", args.refit_missing)) if on]
     return " ".join(parts)
 
@@ -276,7 +317,7 @@ def cmd_regress(args) -> int:
 
     from irlbench.protocols.protocol import load_protocol
     from irlbench.protocols.records import engine_label, iter_results, read_protocol_record
-    from irlbench.protocols.runner import RayExecutor, SerialExecutor, run_protocol
+    from irlbench.protocols.runner import SerialExecutor, run_protocol
     from irlbench.reports.regression import (
         baseline_path,
         check_baseline_version,
@@ -295,7 +336,7 @@ def cmd_regress(args) -> int:
     _output_folder(args.out)
     # Always a fresh folder: cached demos, models or results would hide the change under test.
     out = Path(tempfile.mkdtemp(prefix="regress-", dir=args.out))
-    executor = SerialExecutor() if args.serial else RayExecutor(address=args.address, num_cpus=args.workers)
+    executor = SerialExecutor() if args.serial else _ray_executor(args)
     print(f"regression gate: {len(proto.expand(args.profile))} runs of {proto.name} at {args.profile} into {out}",
           file=sys.stderr)
     # The gate compares success rates only: no measurement stage.
@@ -429,9 +470,7 @@ def build_parser() -> argparse.ArgumentParser:
         sp = sub.add_parser(name, help=help_)
         sp.add_argument("protocol", help="protocol name or path to a .toml file")
         sp.add_argument("--profile", default="smoke", choices=["smoke", "small", "paper"])
-        sp.add_argument("--address", help="Ray cluster address (default: $RAY_ADDRESS, else a local Ray)")
-        sp.add_argument("--workers", type=int, help="local Ray CPUs (default: all cores)")
-        sp.add_argument("--serial", action="store_true", help="run in this process, without Ray")
+        ray_arguments(sp)
         sp.add_argument("--allow-mixed", action="store_true", help="add to results of another protocol version")
         sp.add_argument("--no-reuse", action="store_true",
                         help="train every run here, even one another protocol under --out has already computed")
@@ -484,9 +523,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--profile", default="smoke", choices=["smoke", "small", "paper"])
     sp.add_argument("--baseline", type=Path, help="baseline JSON (default: reports/baselines/<protocol>.json)")
     sp.add_argument("--update-baseline", action="store_true", help="rewrite the baseline from this run")
-    sp.add_argument("--address", help="Ray cluster address")
-    sp.add_argument("--workers", type=int, help="local Ray CPUs (default: all cores)")
-    sp.add_argument("--serial", action="store_true", help="run in this process, without Ray")
+    ray_arguments(sp)
     out_arg(sp)
     sp.set_defaults(fn=cmd_regress)
 

@@ -7,6 +7,7 @@ of tensors, read back with ``torch.load(weights_only=True)``): no pickle anywher
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import functools
 import json
@@ -302,6 +303,16 @@ def check_config_types(config: Any, method: str) -> None:
             object.__setattr__(config, f.name, checked)  # frozen dataclass: normalise in place, once
 
 
+_fit_device: contextvars.ContextVar[torch.device | None] = contextvars.ContextVar("irlbench_fit_device",
+                                                                                default=None)
+
+
+def fit_device() -> torch.device:
+    """Where the fit in progress trains (``RewardLearner.fit(device=)``): a method's ``_fit`` puts its nets and
+    batches there."""
+    return _fit_device.get() or torch.device("cpu")
+
+
 class RewardLearner(ABC):
     """Fits a RewardModel from demos. Subclasses set the class attributes and implement ``_fit``."""
 
@@ -374,14 +385,25 @@ class RewardLearner(ABC):
             if need == "boxes" and traj.boxes.shape[1] == 0:
                 raise ShapeError(f"method {self.name!r} consumes object boxes, but task {traj.spec} has no objects")
 
-    def fit(self, demos: DemoSet, config: Any = None, seed: int = 0, *, log: LogFn | None = None) -> RewardModel:
-        """Fit on ``demos``; the same demos, config and seed give the same model."""
+    def fit(self, demos: DemoSet, config: Any = None, seed: int = 0, *, log: LogFn | None = None,
+            device: str | torch.device = "cpu") -> RewardModel:
+        """Fit on ``demos``; the same demos, config and seed give the same model.
+
+        ``device``: where the training runs (``fit_device()`` inside ``_fit``; a method that ignores it trains
+        on the CPU). The model is returned on the CPU either way, so it saves and loads the same.
+        """
         config = config if config is not None else self.config_cls()
         if not isinstance(config, self.config_cls):
             raise ConfigError(f"{self.name} expects a {self.config_cls.__name__}, got {type(config).__name__}")
         self.check_demos(demos, config)
         torch.manual_seed(seed)
-        model = self._fit(demos, config, np.random.default_rng(seed), log or (lambda step, values: None))
+        token = _fit_device.set(torch.device(device))
+        try:
+            model = self._fit(demos, config, np.random.default_rng(seed), log or (lambda step, values: None))
+        finally:
+            _fit_device.reset(token)
+        if callable(getattr(model, "to", None)):
+            model.to("cpu")
         model.meta.setdefault("demo_key", demos.key)
         model.meta.setdefault("fit_seed", seed)
         return model

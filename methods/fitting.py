@@ -91,7 +91,8 @@ def is_fitted(fit: FitSpec, cache: Path) -> bool:
     return (model_folder(fit, cache) / "model.json").exists()
 
 
-def fit_or_load(fit: FitSpec, cache: Path, *, speed: Callable[[], float] | None = None) -> RewardModel:
+def fit_or_load(fit: FitSpec, cache: Path, *, speed: Callable[[], float] | None = None,
+                device: str = "cpu") -> RewardModel:
     """``fit``'s model: loaded from ``cache``, or fitted once and saved there atomically.
 
     Args:
@@ -99,6 +100,7 @@ def fit_or_load(fit: FitSpec, cache: Path, *, speed: Callable[[], float] | None 
         cache: a results cache folder (``<out>/cache``): demos under ``demos/``, models under ``models/``.
         speed: measures the machine's reference speed (``irlbench.protocols.speed.reference_speed``), recorded in the
             model's meta as ``fit_speed_ref`` so reports can scale its time; None records none.
+        device: where a fit trains (``RewardLearner.fit``); the model is loaded, and returned, on the CPU.
     """
     from irlbench.methods.registry import get_learner, load_model
 
@@ -114,7 +116,10 @@ def fit_or_load(fit: FitSpec, cache: Path, *, speed: Callable[[], float] | None 
         demo_key = None
     else:
         demos = fit.demos.load(Path(cache) / "demos")
-        model = learner.fit(demos, config, seed=fit.fit_seed, log=lambda step, v: curve.append({"step": step, **v}))
+        model = learner.fit(demos, config, seed=fit.fit_seed, log=lambda step, v: curve.append({"step": step, **v}),
+                            device=device)
+        if device != "cpu":
+            model.meta["fit_device"] = device
         demo_key = demos.key
     fit_s = time.perf_counter() - t0
     model.meta["fit_seconds"] = fit_s

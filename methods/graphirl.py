@@ -42,7 +42,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from irlbench.methods.base import PAPER, LogFn, ObsBatch, Preset, RewardLearner, check_config_types
+from irlbench.methods.base import PAPER, LogFn, ObsBatch, Preset, RewardLearner, check_config_types, fit_device
 from irlbench.methods.nets.goal_reward import EmbeddingRewardModel
 from irlbench.methods.nets.optim import adam_step
 from irlbench.methods.nets.samplers import SAMPLERS, make_sampler, sample_videos
@@ -363,7 +363,8 @@ class GraphIRLLearner(RewardLearner):
         num_objects = videos[0].shape[1]
         model = GraphIRLModel(config, meta={"num_objects": num_objects,
                                             "feature_dim": feature_dim(num_objects, config.centroid_distances)})
-        model.net.train()
+        dev = fit_device()
+        model.to(dev).net.train()
         sampler = make_sampler(config.frame_sampler, config.num_frames)
         optimizer = torch.optim.Adam(model.net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
         tcc_options = dict(loss_type=config.loss, similarity=config.similarity, temperature=config.temperature,
@@ -377,11 +378,11 @@ class GraphIRLLearner(RewardLearner):
             if config.augment:
                 clips = [augment_boxes(c, rng) for c in clips]
             # 3. Encode: boxes → node features (distances after augmentation) → φ.
-            x = box_features(torch.from_numpy(np.stack(clips)), config.centroid_distances)  # (B, T, N, F)
+            x = box_features(torch.from_numpy(np.stack(clips)).to(dev), config.centroid_distances)  # (B, T, N, F)
             embs = model.encode(x)  # (B, T, E)
             # 4. TCC over all ordered pairs of the batch (§2.2), one Adam step.
-            loss = tcc_loss(embs, torch.from_numpy(np.stack(idxs)),
-                            torch.tensor([len(videos[v]) for v in picks]), **tcc_options)
+            loss = tcc_loss(embs, torch.from_numpy(np.stack(idxs)).to(dev),
+                            torch.tensor([len(videos[v]) for v in picks], device=dev), **tcc_options)
             adam_step(optimizer, loss, step, log, config.log_every)
 
         # 5. Goal embedding and distance scale from the training demos, every frame (§1.4);

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from irlbench.methods.base import LogFn, RewardLearner
+from irlbench.methods.base import LogFn, RewardLearner, fit_device
 from irlbench.methods.nets.encoders import (
     VISION_BUDGETS,
     FrameEmbeddingModel,
@@ -139,8 +139,9 @@ class LIFSLearner(RewardLearner):
         videos, meta = demo_videos(demos, config.view, self.name)  # each (L, H, W, 3) uint8
         model = LIFSModel(config, meta)
         model.meta.update(init_encoder(model.net, config.encoder, config.pretrained_weights))
-        decoder = UNetDecoder(model.net.trunk.stage_channels)
-        model.net.train()
+        dev = fit_device()
+        decoder = UNetDecoder(model.net.trunk.stage_channels).to(dev)
+        model.to(dev).net.train()
         decoder.train()
         sampler = make_sampler("variable_strided", config.num_frames)
         params = [*model.net.parameters(), *decoder.parameters()]
@@ -151,7 +152,7 @@ class LIFSLearner(RewardLearner):
             # 1. T evenly spread frames of each of B videos: position t is the same fraction of every video.
             picks, idxs = sample_videos([len(v) for v in videos], B, sampler, rng)
             x = video_batch([videos[v] for v in picks], idxs, config.image_size, rng, config.augmentations,
-                            config.crop_scale).flatten(0, 1)  # (B·T, 3, S, S), one augmentation per video
+                            config.crop_scale, device=dev).flatten(0, 1)  # (B·T, 3, S, S), one per video
             # 2. Embed and reconstruct from the same trunk features.
             embs, feats = model.net.forward_with_features(x)
             if config.normalize_embeddings:

@@ -33,7 +33,7 @@ from typing import ClassVar
 import numpy as np
 import torch
 
-from irlbench.methods.base import LogFn, RewardLearner
+from irlbench.methods.base import LogFn, RewardLearner, fit_device
 from irlbench.methods.nets.encoders import (
     VISION_BUDGETS,
     FrameEmbeddingModel,
@@ -185,7 +185,8 @@ class TCNLearner(RewardLearner):
         videos, meta = demo_videos(demos, config.view, self.name)  # each (L, H, W, 3) uint8
         model = TCNModel(config, meta)
         model.meta.update(init_encoder(model.net, config.encoder, config.pretrained_weights))
-        model.net.train()
+        dev = fit_device()
+        model.to(dev).net.train()
         sampler = make_sampler("window", config.num_frames)
         optimizer = torch.optim.Adam(model.net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
         B, T = config.batch_size, config.num_frames
@@ -194,11 +195,11 @@ class TCNLearner(RewardLearner):
             # 1. A window of T consecutive frames from each of B videos (§3.1).
             picks, idxs = sample_videos([len(v) for v in videos], B, sampler, rng)
             x = video_batch([videos[v] for v in picks], idxs, config.image_size, rng, config.augmentations,
-                            config.crop_scale)  # (B, T, 3, S, S), one augmentation per video (§2.4)
+                            config.crop_scale, device=dev)  # (B, T, 3, S, S), one augmentation per video (§2.4)
             # 2. Positives and negatives of every anchor, inside its own window.
             pairs = [sample_pairs(T, rng, config.pos_radius, config.neg_radius, config.num_pairs) for _ in range(B)]
-            pos = torch.from_numpy(np.stack([p for p, _ in pairs]))
-            neg = torch.from_numpy(np.stack([n for _, n in pairs]))
+            pos = torch.from_numpy(np.stack([p for p, _ in pairs])).to(dev)
+            neg = torch.from_numpy(np.stack([n for _, n in pairs])).to(dev)
             # 3. Embed, time-contrastive loss, one Adam step.
             embs = model.encode(x.flatten(0, 1)).reshape(B, T, -1)
             loss = tcn_loss(embs, pos, neg, config.temperature)

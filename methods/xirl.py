@@ -38,7 +38,7 @@ from typing import ClassVar
 import numpy as np
 import torch
 
-from irlbench.methods.base import LogFn, RewardLearner
+from irlbench.methods.base import LogFn, RewardLearner, fit_device
 from irlbench.methods.nets.encoders import (
     VISION_BUDGETS,
     FrameEmbeddingModel,
@@ -113,7 +113,8 @@ class XIRLLearner(RewardLearner):
         videos, meta = demo_videos(demos, config.view, self.name)  # each (L, H, W, 3) uint8
         model = XIRLModel(config, meta)
         model.meta.update(init_encoder(model.net, config.encoder, config.pretrained_weights))
-        model.net.train()
+        dev = fit_device()
+        model.to(dev).net.train()
         sampler = make_sampler(config.frame_sampler, config.num_frames)
         optimizer = torch.optim.Adam(model.net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
         tcc_options = dict(loss_type=config.loss, similarity=config.similarity, temperature=config.temperature,
@@ -125,11 +126,11 @@ class XIRLLearner(RewardLearner):
             picks, idxs = sample_videos([len(v) for v in videos], B, sampler, rng)
             # 2. Those frames, one augmentation per video, at the method's resolution (§2.4).
             x = video_batch([videos[v] for v in picks], idxs, config.image_size, rng, config.augmentations,
-                            config.crop_scale)  # (B, T, 3, S, S)
+                            config.crop_scale, device=dev)  # (B, T, 3, S, S)
             # 3. Embed every frame, then TCC over all ordered pairs of videos (§2.2), one Adam step.
             embs = model.encode(x.flatten(0, 1)).reshape(B, T, -1)
-            loss = tcc_loss(embs, torch.from_numpy(np.stack(idxs)),
-                            torch.tensor([len(videos[v]) for v in picks]), **tcc_options)
+            loss = tcc_loss(embs, torch.from_numpy(np.stack(idxs)).to(dev),
+                            torch.tensor([len(videos[v]) for v in picks], device=dev), **tcc_options)
             adam_step(optimizer, loss, step, log, config.log_every)
 
         # 4. Goal embedding and distance scale from the training demos' first and last frames (§2.5).

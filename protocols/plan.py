@@ -54,7 +54,8 @@ ASSUMPTIONS = (
     "demo episodes: every episode succeeds (failed ones are retried and cost more); detector boxes are free",
     "the measurement stage after the runs (zero-action, offline checks, example episodes) is counted, not "
     "priced",
-    "no GPU: every rate is this machine's CPU on one thread",
+    "core-hours: every rate is this machine's CPU on one thread; GPU-hours (where a GPU was timed) are apart "
+    "from them, with the runner's default GPU shares",
 )
 
 
@@ -316,7 +317,7 @@ def _stand_in_demos(views: int, image_size: int, objects: int, n: int = 2, lengt
     return DemoSet(trajs)
 
 
-def _time_fit(b: Bench) -> dict[str, float]:
+def _time_fit(b: Bench, device: str = "cpu") -> dict[str, float]:
     from irlbench.methods.base import ObsBatch
     from irlbench.methods.nets.goal_reward import slice_batch
     from irlbench.methods.registry import get_learner
@@ -335,7 +336,8 @@ def _time_fit(b: Bench) -> dict[str, float]:
         config = learner.make_config({**base, "iterations": iterations,
                                       **({"log_every": 1} if "log_every" in fields else {})})
         t0 = time.perf_counter()
-        model = learner.fit(demos, config, seed=0, log=lambda step, values: stamps.append(time.perf_counter()))
+        model = learner.fit(demos, config, seed=0, log=lambda step, values: stamps.append(time.perf_counter()),
+                            device=device)
         return model, stamps, time.perf_counter() - t0
 
     model, stamps, _ = fit(2)  # the first iteration warms up; the second is timed between their logs
@@ -364,7 +366,7 @@ def time_fit(fit: Any, task: str) -> dict[str, float]:
     return {**rates, "speed_ref": (speed + reference_speed()) / 2}
 
 
-def _time_sac(b: Bench) -> dict[str, float]:
+def _time_sac(b: Bench, device: str = "cpu") -> dict[str, float]:
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -384,7 +386,7 @@ def _time_sac(b: Bench) -> dict[str, float]:
     venv.seed(0)
     env = LearnedRewardVecEnv(venv, env_reward.model_cls(env_reward.make_config({}), {}))
     try:
-        agent = make_sac(rl, env, 0)
+        agent = make_sac(rl, env, 0, device=device)
         agent.learn(rl.batch_size + 5)  # fills the buffer; compiles (sbx) the update and the actor's step
         update_s = _repeat(lambda: agent.train(gradient_steps=1, batch_size=rl.batch_size), 1.0, 3, 100)
         agent.gradient_steps = 0  # SAC's loop without updates: actor, env step, reward wrapper, buffer
@@ -573,6 +575,8 @@ class Estimate:
     measured: int = 0
     """Benchmarks run for this estimate (0: every rate came from the speeds file)."""
     gpu: str = "no GPU measured"
+    gpu_fit_hours: float = 0.0
+    gpu_run_hours: float = 0.0
     assumptions: tuple[str, ...] = ASSUMPTIONS
 
     @property
@@ -588,8 +592,10 @@ class Estimate:
                 "notes_core_hours": self.total.notes / 3600 if self.calibration else None,
                 "workers": self.workers, "wall_hours": self.wall_s / 3600,
                 "stage_wall_hours": {k: v / 3600 for k, v in self.stage_wall_s.items()},
-                "notes_wall_hours": self.notes_wall_s / 3600 if self.calibration else None, "gpu_hours": None,
-                "gpu": self.gpu, "rates": self.rates, "assumptions": list(self.assumptions),
+                "notes_wall_hours": self.notes_wall_s / 3600 if self.calibration else None,
+                "gpu_hours": (self.gpu_fit_hours + self.gpu_run_hours) or None, "gpu_fit_hours": self.gpu_fit_hours,
+                "gpu_run_hours": self.gpu_run_hours, "gpu": self.gpu, "rates": self.rates,
+                "assumptions": list(self.assumptions),
                 "calibration": {k: self.calibration[k] for k in ("notes_reference_speed", "host", "date")
                                 if k in self.calibration} if self.calibration else None}
 
@@ -651,6 +657,39 @@ def estimate(p: Plan, pricing: Pricing, rates: dict[str, dict], workers: int,
     return Estimate(p, cells, total, workers, sum(stage_wall.values()), stage_wall, rates, calibration)
 
 
+GPU_PREFIX = "gpu:"
+"""Speeds-file keys of rates timed on a GPU (``irlbench.tools.device_check``): ``gpu:<bench key>``."""
+
+
+def gpu_estimate(p: Plan, pricing: Pricing, rates: dict[str, dict], gpu_rates: dict[str, dict],
+                 per_fit: float, per_run: float) -> tuple[float, float, str]:
+    """GPU-hours of the fits and runs whose benches were timed on a GPU (``gpu_rates``, by bench key): a fit
+    holds ``per_fit`` of a GPU for its iterations at the GPU's rate; a run holds ``per_run`` for its env steps
+    (SAC's loop, rendering and reward calls as on the CPU) and its updates at the GPU's rate. Returns the
+    fits' and runs' GPU-hours and a line saying what was priced."""
+    fit_s = sum(fit_iterations(p.fits[k]) * gpu_rates[b]["fit_iter_s"] for k, b in pricing.fit_rates.items()
+                if b in gpu_rates)
+    fits_priced = sum(b in gpu_rates for b in pricing.fit_rates.values())
+    run_s, runs_priced = 0.0, 0
+    for r, sac, fit, render in pricing.run_rates:
+        if sac not in gpu_rates:
+            continue
+        runs_priced += 1
+        reward = (gpu_rates.get(fit) or rates[fit])["reward_s"] if fit else 0.0
+        step = gpu_rates[sac]["step_s"] + (rates[render]["render_s"] if render else 0.0) + reward
+        evals = evaluations(r.rl) * r.rl.eval_episodes * _episode_steps(r.task)
+        run_s += (r.rl.total_steps + evals) * step + sac_updates(r.rl) * gpu_rates[sac]["update_s"]
+    if not (fits_priced or runs_priced):
+        return 0.0, 0.0, ("no GPU measured (on a GPU machine, `python -m irlbench.tools.device_check --protocol "
+                          f"{p.protocol} --profile {p.profile} --out <this --out>` times it)")
+    names = sorted({gpu_rates[k].get("gpu", "?") for k in gpu_rates})
+    line = (f"{_hours(fit_s * per_fit + run_s * per_run)} (fits {_hours(fit_s * per_fit)} at {per_fit:g} GPU "
+            f"each, {fits_priced} of {len(pricing.fit_rates)} timed on a GPU; runs {_hours(run_s * per_run)} at "
+            f"{per_run:g} GPU each, {runs_priced} of {len(pricing.run_rates)}, their env steps on the CPU; "
+            f"measured on {', '.join(names)})")
+    return fit_s * per_fit, run_s * per_run, line
+
+
 def _episode_steps(task: str) -> int:
     from irlbench.tasks import get_task
 
@@ -674,6 +713,13 @@ def plan_protocol(proto: Protocol, profile: str, out: Path, workers: int | None 
     rates, measured = load_or_measure(pricing, speeds_path(out), remeasure, progress)
     est = estimate(p, pricing, rates, workers or os.cpu_count() or 1, cal)
     est.measured = measured
+    from irlbench.protocols.device import DEFAULT_GPUS_PER_FIT, DEFAULT_GPUS_PER_RUN
+
+    stored = read_speeds(speeds_path(out))
+    gpu_rates = {k: stored[GPU_PREFIX + k] for k in pricing.benches if GPU_PREFIX + k in stored}
+    est.gpu_fit_hours, est.gpu_run_hours, est.gpu = (
+        h / 3600 if isinstance(h, float) else h
+        for h in gpu_estimate(p, pricing, rates, gpu_rates, DEFAULT_GPUS_PER_FIT, DEFAULT_GPUS_PER_RUN))
     return est
 
 

@@ -367,8 +367,9 @@ def _replay_sample(buffer: Any, n: int, gamma: float) -> Any:
         np.full((n,), gamma, dtype=np.float32))
 
 
-def make_sac(rl: RLConfig, env: VecEnv, seed: int) -> Any:
-    """The SAC agent of ``rl.backend`` with ``rl``'s hyperparameters on ``env`` (not trained yet)."""
+def make_sac(rl: RLConfig, env: VecEnv, seed: int, device: str = "cpu") -> Any:
+    """The SAC agent of ``rl.backend`` with ``rl``'s hyperparameters on ``env`` (not trained yet), its networks on
+    ``device`` (SBX: wherever JAX runs, its GPU when it has one and the worker was not kept to the CPU)."""
     kwargs: dict[str, Any] = {
         "learning_rate": rl.learning_rate, "buffer_size": min(rl.buffer_size, rl.total_steps),
         "learning_starts": rl.learning_starts, "batch_size": rl.batch_size, "tau": rl.tau, "gamma": rl.gamma,
@@ -376,7 +377,7 @@ def make_sac(rl: RLConfig, env: VecEnv, seed: int) -> Any:
         "ent_coef": "auto" if rl.ent_coef_init == 1.0 else f"auto_{rl.ent_coef_init}", "seed": seed, "verbose": 0}
     if rl.backend == "sb3":
         policy_kwargs = {"net_arch": list(rl.net_arch), "optimizer_kwargs": {"fused": True} if rl.adam_fused else {}}
-        return _SB3SAC("MlpPolicy", env, rl=rl, policy_kwargs=policy_kwargs, device="cpu", **kwargs)
+        return _SB3SAC("MlpPolicy", env, rl=rl, policy_kwargs=policy_kwargs, device=device, **kwargs)
     return _sbx_sac()("MlpPolicy", env, rl=rl, policy_kwargs={"net_arch": list(rl.net_arch)}, **kwargs)
 
 
@@ -408,17 +409,20 @@ class StepReporter(BaseCallback):
 def train_sac(make_env: Callable[[], Any], model: RewardModel, rl: RLConfig, seed: int,
               on_eval: Callable[[dict], None] | None = None,
               on_trained: Callable[[Any], None] | None = None,
-              on_steps: Callable[[int, int], None] | None = None) -> tuple[list[dict], dict[str, float]]:
+              on_steps: Callable[[int, int], None] | None = None,
+              device: str = "cpu") -> tuple[list[dict], dict[str, float]]:
     """Train SAC on ``model``'s reward; returns the evaluation curve and timings.
 
     ``on_trained`` receives the trained agent (e.g. to save its actor as an expert); ``on_steps(done, total)``
-    hears about the env steps done every couple of seconds (``StepReporter``).
+    hears about the env steps done every couple of seconds (``StepReporter``). ``device``: where the agent's
+    networks train (``sb3``: torch's device; ``sbx``: JAX's platform, set before JAX starts by
+    ``irlbench.protocols.device.prepare_jax``).
     """
     t0 = time.perf_counter()
     venv = DummyVecEnv([make_env for _ in range(rl.n_envs)])
     venv.seed(seed)
     env = LearnedRewardVecEnv(venv, model)
-    agent = make_sac(rl, env, seed)
+    agent = make_sac(rl, env, seed, device=device)
     eval_time = [0.0]
 
     def eval_fn() -> dict[str, float]:

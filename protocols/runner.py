@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from irlbench.methods.fitting import FitSpec, fit_or_load, is_fitted
+from irlbench.protocols.device import DEFAULT_GPUS_PER_FIT, DEFAULT_GPUS_PER_RUN
 from irlbench.protocols.measure import PROTOCOL_MEASURES, plan_measurements
 from irlbench.protocols.progress import ActiveRun, RunBoard, format_duration, status_line
 from irlbench.protocols.protocol import Protocol
@@ -100,7 +101,10 @@ def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | No
     speed = reference_speed()  # before the clock starts: not part of the run's time
     t0 = time.perf_counter()
     torch.manual_seed(spec.seed)
-    model = fit_or_load(spec.fit, cache, speed=reference_speed)
+    device = _run_device.get()
+    model = fit_or_load(spec.fit, cache, speed=reference_speed, device=device)
+    if device != "cpu" and callable(getattr(model, "to", None)):
+        model.to(device)  # the reward is scored where the agent trains
     t_fit = time.perf_counter() - t0
     task = get_task(spec.task)
     tspec = task.resolve(spec.task)
@@ -113,27 +117,41 @@ def execute_run(spec: RunSpec, cache: Path, on_eval: Callable[[dict], None] | No
         return task.make_env(tspec, frame_views=views, image_size=size)
 
     on_steps = on_steps if on_steps is not None else _step_reporter.get()
-    curve, timings = train_sac(make_env, model, spec.rl, spec.seed, on_eval, on_steps=on_steps)
+    curve, timings = train_sac(make_env, model, spec.rl, spec.seed, on_eval, on_steps=on_steps, device=device)
     timings.update({"model_s": t_fit, "total_s": time.perf_counter() - t0, "speed_ref": speed})
     return RunResult(run_id=spec.run_id, spec=spec.to_json(), curve=curve, timings=timings, versions=versions(),
+                     worker={"device": device},
                      reward_model={"method": spec.method, "fit_key": spec.fit.key,
                                    **{k: v for k, v in model.meta.items() if isinstance(v, str | int | float | bool)}})
 
 
+_run_device: contextvars.ContextVar[str] = contextvars.ContextVar("irlbench_run_device", default="cpu")
+
+
 def _worker(kind: str, item: Any, cache: str) -> Any:
     """Entry point of a worker process (a Ray task, or the serial executor). A "run" item reports its env steps
-    to the reporter of the enclosing ``reporting_steps`` (the executor's)."""
+    to the reporter of the enclosing ``reporting_steps`` (the executor's). Fits and runs use the device
+    ``irlbench.protocols.device.worker_device`` picks (a GPU when Ray gave the task one)."""
     import torch
+
+    from irlbench.protocols.device import gpu_share, prepare_jax, worker_device
 
     torch.set_num_threads(1)  # one core per task: Ray schedules num_cpus=1
     cache_path = Path(cache)
     if kind == "demos":
         return _make_demo_set(item, cache_path)
+    share = gpu_share()
+    device = worker_device(share) if kind in ("fit", "run") else "cpu"
+    prepare_jax(device, share)
     if kind == "fit":
-        fit_or_load(item, cache_path, speed=reference_speed)
+        fit_or_load(item, cache_path, speed=reference_speed, device=device)
         return item.key
     if kind == "run":
-        return execute_run(item, cache_path)
+        token = _run_device.set(device)
+        try:
+            return execute_run(item, cache_path)
+        finally:
+            _run_device.reset(token)
     if kind == "measure":
         from irlbench.protocols.measure import measure
 
@@ -198,6 +216,43 @@ def _best_effort(fn: Callable[..., None], what: str = "this run") -> Callable[..
     return call
 
 
+DEFAULT_RETRIES = 3
+"""How many times Ray reruns an item whose worker process or node died (``RayExecutor(retries=)``)."""
+LOCAL_NICENESS = 0
+"""The niceness of a local Ray's workers unless told (``--nice``): the driver's, not Ray's default of 15."""
+RAY_NICENESS = "RAY_worker_niceness"
+"""The Ray setting (an environment variable read when Ray starts) that holds its workers' niceness."""
+
+
+def _gpu_shares(cluster_gpus: float, per_fit: float | None, per_run: float | None) -> dict[str, float]:
+    """The GPU share each stage asks Ray for."""
+    shares = {}
+    for kind, asked, default in (("fit", per_fit, DEFAULT_GPUS_PER_FIT), ("run", per_run, DEFAULT_GPUS_PER_RUN)):
+        if asked is not None and not 0 <= asked <= max(1.0, cluster_gpus):
+            raise ConfigError(f"--gpus-per-{kind} {asked:g} is not between 0 and the cluster's GPUs "
+                              f"({cluster_gpus:g}, and at most one GPU per task is used)")
+        if asked and not cluster_gpus:
+            raise ConfigError(f"--gpus-per-{kind} {asked:g} asks for a GPU, but the Ray cluster has none: its "
+                              f"{kind}s could never start. Leave it out to run on the CPU")
+        share = default if asked is None and cluster_gpus else (asked or 0.0)
+        shares[kind] = min(share, 1.0) if share <= 1 else float(int(share))
+    return shares
+
+
+@contextlib.contextmanager
+def _environ(name: str, value: str) -> Iterator[None]:
+    """``os.environ[name] = value`` within (what a Ray started inside inherits), the old value after."""
+    old = os.environ.get(name)
+    os.environ[name] = value
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = old
+
+
 class _Mailbox:
     """A Ray actor (``num_cpus=0``) holding the latest env steps each running run reported; the driver drains it."""
 
@@ -212,12 +267,53 @@ class _Mailbox:
         return latest
 
 
-def _ray_worker(kind: str, item: Any, cache: str, mailbox: Any = None, key: Any = None) -> Any:
-    """A Ray task: ``_worker``, its env steps sent fire-and-forget to ``mailbox`` under ``key``."""
-    if mailbox is None:
-        return _worker(kind, item, cache)
-    with reporting_steps(_best_effort(lambda done, total: mailbox.report.remote(key, done, total))):
-        return _worker(kind, item, cache)
+def _ray_worker(kind: str, item: Any, cache: str, token: str = "", inputs: dict[str, list] | None = None,
+                mailbox: Any = None, key: Any = None) -> Any:
+    """A Ray task: ``_worker``, its env steps sent fire-and-forget to ``mailbox`` under ``key``.
+
+    On a node that sees the driver's cache (its id file holds ``token``), the item reads and writes it; on any
+    other, it works in the node's own cache (``irlbench.protocols.transfer``): it answers ``Need`` for the
+    inputs the node lacks unless ``inputs`` (folder -> ``[object ref]``) brings them, and returns ``Done``
+    with what it made.
+    """
+    from irlbench.protocols import transfer
+
+    def work(where: str) -> Any:
+        if mailbox is None:
+            result = _worker(kind, item, where)
+        else:
+            with reporting_steps(_best_effort(lambda done, total: mailbox.report.remote(key, done, total))):
+                result = _worker(kind, item, where)
+        if kind == "run":
+            result = dataclasses.replace(result, worker={**result.worker, **_where_this_runs()})
+        return result
+
+    if not token or transfer.sees_cache(cache, token):
+        return transfer.Done(work(cache))
+    import ray
+
+    local = transfer.node_cache()
+    missing = [f for f in transfer.inputs_of(kind, item) if not transfer.is_complete(local, f)]
+    sent = {f: refs[0] for f, refs in (inputs or {}).items() if refs and f in missing}
+    if set(missing) - set(sent) and inputs is None:
+        return transfer.Need(tuple(missing))
+    for folder, ref in sent.items():
+        transfer.unpack(ray.get(ref), local, folder)
+    before = transfer.artefacts(local)
+    result = work(str(local))
+    made = (transfer.artefacts(local) - before) | set(transfer.outputs_of(kind, item))
+    return transfer.Done(result, {f: transfer.pack(local, f) for f in sorted(made) if transfer.is_complete(local, f)})
+
+
+def _where_this_runs() -> dict[str, Any]:
+    """The Ray node and process of this worker, and the GPUs Ray gave it (a run record's ``worker``)."""
+    import ray
+
+    try:
+        ctx = ray.get_runtime_context()
+        return {"node": ctx.get_node_id(), "pid": os.getpid(), "gpus": [str(g) for g in ray.get_gpu_ids()]}
+    except Exception:  # noqa: BLE001 - provenance only: never fail a finished run for it
+        return {"pid": os.getpid()}
 
 
 class RayExecutor(Executor):
@@ -225,12 +321,34 @@ class RayExecutor(Executor):
     (else ``$RAY_ADDRESS``): ``host:port`` (the head's GCS port, from a cluster node) or ``ray://host:10001``
     (Ray Client, from anywhere that reaches the head)."""
 
-    def __init__(self, address: str | None = None, num_cpus: int | None = None, setup_hook: str | None = None):
-        """``setup_hook``: ``"module.function"`` every worker runs first (e.g. to register an outside task)."""
+    def __init__(self, address: str | None = None, num_cpus: int | None = None, setup_hook: str | None = None, *,
+                 retries: int = DEFAULT_RETRIES, nice: int | None = None, num_gpus: int | None = None,
+                 gpus_per_fit: float | None = None, gpus_per_run: float | None = None):
+        """``setup_hook``: ``"module.function"`` every worker runs first (e.g. to register an outside task).
+
+        ``retries``: how many times Ray runs an item again whose worker process or node died (killed, out of
+        memory, node lost); an error of the item's own code is never retried. Items are seeded, so a retried
+        one gives the record an undisturbed one would.
+
+        ``nice``: the niceness of a local Ray's workers (default ``LOCAL_NICENESS``, 0: as the driver; Ray's own
+        default is 15, which lets any other job on the machine starve them). A cluster's workers keep the
+        niceness the cluster was started with (``RAY_worker_niceness`` at ``ray start``).
+
+        ``gpus_per_fit`` / ``gpus_per_run``: the share of a GPU each fit / RL run asks Ray for (fractions let
+        several share one); by default ``DEFAULT_GPUS_PER_FIT`` and ``DEFAULT_GPUS_PER_RUN`` on a cluster with
+        GPUs and 0 on one without, where asking for any is an error (the task could never start). A task given a
+        share trains on CUDA (``irlbench.protocols.device``). ``num_gpus``: the GPUs of a local Ray (default:
+        those Ray finds).
+        """
         import signal
         import threading
 
         import ray
+
+        if retries < 0:
+            raise ConfigError(f"retries must be 0 or more, not {retries}")
+        if nice is not None and not 0 <= nice <= 19:
+            raise ConfigError(f"nice must be between 0 and 19, not {nice}")
 
         self._ray = ray
         address = address or os.environ.get("RAY_ADDRESS") or None
@@ -252,12 +370,16 @@ class RayExecutor(Executor):
                 ray.init(address="auto", include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
             else:
                 # "local": a new Ray of our own, never a cluster someone else started here or a dead one's address file
-                ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
-                         log_to_driver=False, runtime_env=runtime_env)
+                with _environ(RAY_NICENESS, str(LOCAL_NICENESS if nice is None else nice)):
+                    ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), num_gpus=num_gpus,
+                             include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
             if callable(sigterm):  # ray.init replaces SIGTERM's handler with sys.exit: keep the caller's clean stop
                 signal.signal(signal.SIGTERM, sigterm)
-        self.parallelism = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        self._remote = ray.remote(num_cpus=1, max_retries=0)(_ray_worker)
+        resources = ray.cluster_resources()
+        self.parallelism = max(1, int(resources.get("CPU", 1)))
+        self.gpus = _gpu_shares(float(resources.get("GPU", 0)), gpus_per_fit, gpus_per_run)
+        self._remote = ray.remote(num_cpus=1, max_retries=retries, retry_exceptions=False)(_ray_worker)
+        self.retries = retries
         self._mailbox_actor: Any = None
         self._maps = 0  # tells one map's reports from a late one of an earlier map's
 
@@ -277,11 +399,26 @@ class RayExecutor(Executor):
         return self._mailbox_actor or None
 
     def map(self, kind, items, cache, progress=None):
+        from irlbench.protocols import transfer
+
         ray = self._ray
         self._maps += 1
+        token = transfer.cache_id(cache)
         mailbox = self._mailbox() if progress and kind == "run" else None
-        pending = {self._remote.remote(kind, item, str(cache), mailbox, (self._maps, i)): item
-                   for i, item in enumerate(items)}
+        sent: dict[str, Any] = {}  # folder -> object ref of its bundle, put once per stage for the nodes that ask
+
+        remote = self._remote.options(num_gpus=self.gpus[kind]) if self.gpus.get(kind) else self._remote
+
+        def submit(i: int, item: Any, inputs: dict[str, list] | None = None) -> Any:
+            return remote.remote(kind, item, str(cache), token, inputs, mailbox, (self._maps, i))
+
+        def bundles(folders: Sequence[str]) -> dict[str, list]:
+            for f in folders:
+                if f not in sent:
+                    sent[f] = (ray.put(transfer.pack(cache, f)) if transfer.is_complete(cache, f) else None)
+            return {f: [sent[f]] if sent[f] is not None else [] for f in folders}
+
+        pending = {submit(i, item): (i, item) for i, item in enumerate(items)}
         reports = _MailboxReader(ray, mailbox, self._maps, progress, self.POLL_S) if mailbox else None
         try:
             while pending:
@@ -289,18 +426,25 @@ class RayExecutor(Executor):
                 if reports:
                     reports.poll()
                 for ref in ready:
-                    item = pending.pop(ref)
+                    i, item = pending.pop(ref)
                     try:
-                        yield item, ray.get(ref), None
+                        answer = ray.get(ref)
+                        if isinstance(answer, transfer.Need):  # a node without the driver's cache: send inputs
+                            pending[submit(i, item, bundles(answer.folders))] = (i, item)
+                            continue
+                        for folder, bundle in answer.made.items():
+                            transfer.unpack(bundle, cache, folder)
+                        yield item, answer.result, None
                     except ray.exceptions.RayTaskError as e:  # the worker's own error, wrapped
                         yield item, None, _describe(e)
                     except _lost_worker_errors() as e:
-                        yield item, None, _describe_lost(e)
+                        yield item, None, _describe_lost(e, self.retries)
                     except Exception as e:  # noqa: BLE001 - one failed run must not lose the others
                         yield item, None, _describe(e)
         finally:
             for ref in pending:  # interrupted: do not leave orphan work running
                 ray.cancel(ref, force=True)
+            sent.clear()
 
     def close(self) -> None:
         if self._ray.is_initialized():
@@ -381,11 +525,16 @@ def _lost_worker_errors() -> tuple[type[BaseException], ...]:
             rx.ObjectLostError)
 
 
-def _describe_lost(e: BaseException) -> str:
-    """A task whose worker died: say so, and that a rerun retries it (the traceback is Ray's, not the run's)."""
-    cause = "out of memory" if type(e).__name__ == "OutOfMemoryError" else "killed, out of memory, or its node lost"
-    return (f"the Ray worker running it died ({type(e).__name__}: {cause}); rerun the same command to retry it: "
-            "finished runs are kept")
+def _describe_lost(e: BaseException, retries: int = 0) -> str:
+    """A task whose worker died (on every try): say so, where Ray says, and that a rerun retries it (the
+    traceback is Ray's, not the run's)."""
+    name = type(e).__name__
+    cause = ("out of memory" if name == "OutOfMemoryError" else "its node was lost" if name == "NodeDiedError"
+             else "killed, out of memory, or its node lost")
+    tries = f" on each of its {retries + 1} tries" if retries else ""
+    detail = next((line.strip() for line in str(e).splitlines() if "node" in line.lower() and line.strip()), "")
+    return (f"the Ray worker running it died{tries} ({name}: {cause}){f'; Ray: {detail[:200]}' if detail else ''}; "
+            "rerun the same command to retry it: finished runs are kept")
 
 
 def _describe(e: BaseException) -> str:

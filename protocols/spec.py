@@ -253,6 +253,9 @@ class RunResult:
     host: str = field(default_factory=platform.node)
     reused_from: dict = field(default_factory=dict)
     """Where a reused result was computed (``protocol``, ``profile``, ``run_id``); empty when computed here."""
+    worker: dict = field(default_factory=dict)
+    """Where it ran: ``device`` (cpu or cuda) and, on Ray, ``node`` (the Ray node id), ``pid`` and ``gpus`` (the
+    GPU ids Ray gave it); empty in records written before it existed."""
 
     @property
     def final(self) -> dict:

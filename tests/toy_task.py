@@ -148,3 +148,19 @@ batch_size = 32
 net_arch = [16, 16]
 initial_updates = 0
 {tail}""".replace("'", '"')
+
+
+def tiny_graphirl(iterations: int = 20) -> str:
+    """A ``toy_protocol`` tail: GraphIRL small enough to fit in a second or two."""
+    return f"""
+[method_config.graphirl]
+embedding_size = 8
+num_frames = 8
+[profiles.smoke.fit.graphirl]
+iterations = {iterations}
+"""
+
+
+def on_sb3(text: str) -> str:
+    """A ``toy_protocol`` text on the sb3 engine (no JIT compile to wait for)."""
+    return text.replace("initial_updates = 0", 'initial_updates = 0\nbackend = "sb3"')

@@ -114,9 +114,10 @@ class EmbeddingRewardModel(RewardModel):
     # --- inference ------------------------------------------------------------------------------
 
     def to(self, device: str | torch.device) -> EmbeddingRewardModel:
-        """Move the net (and goal) to ``device``; returns self."""
+        """Move the net and goal to ``device``; returns self."""
         self.device = torch.device(device)
         self.net.to(self.device)
+        self.goal = self.goal.to(self.device)
         return self
 
     def embed(self, batch: ObsBatch) -> np.ndarray:

@@ -12,17 +12,11 @@ from irlbench.protocols import plan as P
 from irlbench.protocols.protocol import load_protocol
 from irlbench.protocols.runner import SerialExecutor, run_protocol
 from irlbench.protocols.spec import RLConfig, RunResult, rl_config
-from tests.toy_task import toy_protocol
+from tests.toy_task import on_sb3, tiny_graphirl, toy_protocol
 
 # Evaluations at 0, 100, 200 and at the end (250): total_steps is not a multiple of eval_every on purpose.
-TOY = toy_protocol("toyplan", ["env_reward", "graphirl"], seeds=2, total_steps=250, eval_every=100, tail="""
-[method_config.graphirl]
-embedding_size = 8
-num_frames = 8
-[profiles.smoke.fit.graphirl]
-iterations = 20
-""").replace("version = 1\n", 'version = 1\nreward_seeds = "per_seed"\n').replace(
-    "initial_updates = 0", 'initial_updates = 0\nbackend = "sb3"')  # sb3: no JIT compile to wait for
+TOY = on_sb3(toy_protocol("toyplan", ["env_reward", "graphirl"], seeds=2, total_steps=250, eval_every=100,
+                          tail=tiny_graphirl(20)).replace("version = 1\n", 'version = 1\nreward_seeds = "per_seed"\n'))
 
 
 @pytest.fixture
@@ -112,6 +106,29 @@ def test_cost_is_count_times_rate(toy):
     assert "total" in text and "no GPU measured" in text and "assumptions:" in text
     doc = e.to_json()
     assert doc["core_hours"] == pytest.approx(e.total.total / 3600) and doc["gpu_hours"] is None
+
+
+def test_gpu_hours_come_from_rates_timed_on_a_gpu(toy, tmp_path):
+    p = P.plan(load_protocol(toy), "smoke")
+    pricing = P.needed_benches(p)
+    rates = _rates(pricing)
+    assert P.gpu_estimate(p, pricing, rates, {}, 1.0, 0.25)[2].startswith("no GPU measured")
+    # The device check's rates: a fit iteration 10x and an update 5x faster, the loop step as on the CPU.
+    gpu = {k: {**r, "gpu": "H100", **({"fit_iter_s": 0.05} if r["kind"] == "fit" else {}),
+               **({"update_s": 0.002} if r["kind"] == "sac" else {})}
+           for k, r in rates.items() if r["kind"] in ("fit", "sac")}
+    fits_h, runs_h, line = P.gpu_estimate(p, pricing, rates, gpu, 1.0, 0.25)
+    assert fits_h == pytest.approx(2 * 20 * 0.05)
+    eval_steps = 4 * 2 * 25
+    env_run = (250 + eval_steps) * 0.002 + P.sac_updates(p.runs[0].rl) * 0.002
+    graphirl_run = env_run + (250 + eval_steps) * 0.001
+    assert runs_h == pytest.approx(0.25 * (2 * env_run + 2 * graphirl_run))
+    assert "measured on H100" in line and "1 of 1" not in line and "2 of 2 timed on a GPU" in line
+    # Through the speeds file, as the device check stores them and `irlbench plan` reads them.
+    P.write_speeds(P.speeds_path(tmp_path), {**rates, **{P.GPU_PREFIX + k: r for k, r in gpu.items()}})
+    e = P.plan_protocol(load_protocol(toy), "smoke", tmp_path, workers=2)
+    assert e.measured == 0 and "measured on H100" in P.format_estimate(e)
+    assert e.to_json()["gpu_hours"] == pytest.approx((fits_h + runs_h) / 3600)
 
 
 def test_makespan_puts_the_longest_first():

@@ -3,6 +3,7 @@ that nobody answers, Ray Client, a worker killed mid-run, and SIGTERM to the dri
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -17,10 +18,10 @@ from pathlib import Path
 import pytest
 
 from irlbench.protocols.protocol import load_protocol
-from irlbench.protocols.runner import RayExecutor, run_protocol
+from irlbench.protocols.runner import RayExecutor, SerialExecutor, run_protocol
 from irlbench.tasks.errors import ConfigError
 from tests.sigterm import DUMPS, sigterm_after_fit
-from tests.toy_task import toy_protocol
+from tests.toy_task import on_sb3, tiny_graphirl, toy_protocol
 
 from .test_protocol import write
 
@@ -210,13 +211,42 @@ def die_in_a_run_once() -> None:
     runner.execute_run = dying
 
 
-def test_a_killed_worker_fails_its_run_saying_a_rerun_retries_it(ray_tmpdir, tmp_path, monkeypatch):
+def _records(folder: Path) -> dict[str, dict]:
+    """A protocol's run records without what differs between two runs of the same work (times, host, worker)."""
+    keep = ("run_id", "spec", "curve", "reward_model", "final")
+    timing = ("fit_seconds", "fit_speed_ref")  # the reward model's meta: how long its fit took here
+    records = {}
+    for p in sorted((folder / "runs").glob("*.json")):
+        r = {k: v for k, v in json.loads(p.read_text()).items() if k in keep}
+        records[p.stem] = {**r, "reward_model": {k: v for k, v in r["reward_model"].items() if k not in timing}}
+    return records
+
+
+def test_a_worker_killed_mid_run_is_retried_and_gives_the_undisturbed_records(ray_tmpdir, tmp_path, monkeypatch):
     marker = tmp_path / "kill-one-run"
     marker.touch()
     monkeypatch.setenv(KILL_MARKER, str(marker))
     proto = load_protocol(write(tmp_path, toy_protocol("toy", ["env_reward"], seeds=2, total_steps=200,
                                                        eval_every=100)))
-    ex = RayExecutor(num_cpus=2, setup_hook=f"{__name__}.die_in_a_run_once")
+    undisturbed = run_protocol(proto, "smoke", tmp_path / "serial", SerialExecutor(), measure=())
+    ex = RayExecutor(num_cpus=2, setup_hook=f"{__name__}.die_in_a_run_once")  # default retries
+    try:
+        killed = run_protocol(proto, "smoke", tmp_path / "out", ex, measure=())
+    finally:
+        ex.close()
+    assert (tmp_path / "kill-one-run.taken").exists()  # a worker did die mid-run (SIGKILL)
+    assert killed.finished == 2 and not killed.failures, killed.failures
+    assert _records(killed.folder) == _records(undisturbed.folder)
+
+
+def test_with_no_retries_a_killed_worker_fails_its_run_saying_a_rerun_retries_it(ray_tmpdir, tmp_path,
+                                                                                  monkeypatch):
+    marker = tmp_path / "kill-one-run"
+    marker.touch()
+    monkeypatch.setenv(KILL_MARKER, str(marker))
+    proto = load_protocol(write(tmp_path, toy_protocol("toy", ["env_reward"], seeds=2, total_steps=200,
+                                                       eval_every=100)))
+    ex = RayExecutor(num_cpus=2, setup_hook=f"{__name__}.die_in_a_run_once", retries=0)
     try:
         lines: list[str] = []
         first = run_protocol(proto, "smoke", tmp_path / "out", ex, progress=lambda p: lines.append(p.line()),
@@ -233,6 +263,30 @@ def test_a_killed_worker_fails_its_run_saying_a_rerun_retries_it(ray_tmpdir, tmp
     assert again.skipped == 1 and again.finished == 1 and not again.failures
 
 
+def test_a_driver_killed_mid_protocol_resumes_with_nothing_lost_or_duplicated(ray_tmpdir, tmp_path):
+    text = toy_protocol("toy", ["env_reward"], seeds=4, total_steps=600, eval_every=200)
+    proto = write(tmp_path, text)
+    out = tmp_path / "out"
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
+    cmd = [sys.executable, "-c", DRIVER, "run", str(proto), "--workers", "1", "--out", str(out),
+           "--setup-hook", "tests.toy_task.register"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    runs = out / "toy" / "smoke" / "runs"
+    t0 = time.monotonic()
+    while not list(runs.glob("*.json")) and time.monotonic() - t0 < 240 and proc.poll() is None:
+        time.sleep(0.2)
+    proc.kill()  # kill -9: no clean stop, its Ray left behind (the fixture ends it by pid)
+    proc.wait()
+    before = {p.name for p in runs.glob("*.json")}
+    assert 1 <= len(before) < 4, before  # killed mid-protocol
+    again = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert f"{4 - len(before)} runs finished, {len(before)} already done" in again.stdout, again.stdout
+    undisturbed = run_protocol(load_protocol(proto), "smoke", tmp_path / "serial", SerialExecutor(), measure=())
+    assert _records(out / "toy" / "smoke") == _records(undisturbed.folder)
+    assert sorted(p.name for p in runs.iterdir()) == sorted(f"{r}.json" for r in _records(undisturbed.folder))
+
+
 def test_sigterm_to_a_ray_run_stops_cleanly_and_shuts_its_ray_down(ray_tmpdir, tmp_path):
     proto = write(tmp_path, toy_protocol("toy", ["env_reward"], total_steps=20000, eval_every=10000))
     out = tmp_path / "out"
@@ -247,3 +301,84 @@ def test_sigterm_to_a_ray_run_stops_cleanly_and_shuts_its_ray_down(ray_tmpdir, t
         assert dump not in stderr, stderr
     time.sleep(2.0)
     assert not ray_pids(str(ray_tmpdir)), "the driver left Ray processes running"
+
+
+def _worker_niceness() -> int:
+    return os.nice(0)
+
+
+def test_a_local_rays_workers_run_as_nice_as_the_driver_unless_told(ray_tmpdir):
+    base = os.nice(0)
+    for nice, expected in ((None, base), (12, min(19, base + 12))):  # Ray's own default would be base + 15
+        ex = RayExecutor(num_cpus=1, nice=nice)
+        try:
+            assert ray.get(ray.remote(_worker_niceness).remote()) == expected, nice
+        finally:
+            ex.close()
+    assert "RAY_worker_niceness" not in os.environ or os.environ["RAY_worker_niceness"] != "12"
+    with pytest.raises(ConfigError, match="nice must be between 0 and 19"):
+        RayExecutor(num_cpus=1, nice=20)
+    with pytest.raises(ConfigError, match="retries must be 0 or more"):
+        RayExecutor(num_cpus=1, retries=-1)
+
+
+def test_on_a_cluster_with_gpus_fits_and_runs_ask_for_shares_and_fall_back_to_the_cpu_without_cuda(
+        ray_tmpdir, tmp_path):
+    """A local Ray that declares one GPU (this machine has none: Ray schedules it, torch cannot use it): each
+    fit asks for a whole GPU, each run for a quarter, and a task given one that torch cannot use warns and
+    trains on the CPU, with the numbers of a CPU run."""
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("a machine with CUDA runs the device check script instead")
+    text = on_sb3(toy_protocol("toy", ["env_reward", "graphirl"], seeds=2, total_steps=200, eval_every=100,
+                               tail=tiny_graphirl(10)))
+    proto = load_protocol(write(tmp_path, text))
+    cpu = run_protocol(proto, "smoke", tmp_path / "serial", SerialExecutor(), measure=())
+    ex = RayExecutor(num_cpus=2, num_gpus=1, setup_hook="tests.toy_task.register")
+    try:
+        assert ex.gpus == {"fit": 1.0, "run": 0.25}
+        gpu = run_protocol(proto, "smoke", tmp_path / "ray", ex, measure=())
+    finally:
+        ex.close()
+    assert gpu.finished == 4 and not gpu.failures, gpu.failures
+    records = [json.loads(p.read_text()) for p in sorted((gpu.folder / "runs").glob("*.json"))]
+    assert all(r["worker"]["gpus"] == ["0"] for r in records)  # each run held a share of the one GPU
+    assert _records(gpu.folder) == _records(cpu.folder)  # and, without CUDA, trained on the CPU
+
+
+def test_gpu_shares_are_checked_against_the_cluster():
+    from irlbench.protocols.runner import _gpu_shares
+
+    assert _gpu_shares(0, None, None) == {"fit": 0.0, "run": 0.0}  # a CPU machine: unchanged
+    assert _gpu_shares(2, None, 0.5) == {"fit": 1.0, "run": 0.5}
+    assert _gpu_shares(1, 0, 0) == {"fit": 0.0, "run": 0.0}  # GPUs there, kept off them
+    with pytest.raises(ConfigError, match="--gpus-per-run 0.25 asks for a GPU, but the Ray cluster has none"):
+        _gpu_shares(0, None, 0.25)
+    with pytest.raises(ConfigError, match="--gpus-per-fit -1 is not between 0"):
+        _gpu_shares(1, -1, None)
+
+
+def test_the_worker_device_follows_its_gpu_share(monkeypatch):
+    import torch
+
+    from irlbench.protocols import device
+
+    monkeypatch.delenv(device.DEVICE_ENV, raising=False)
+    assert device.worker_device(0.0) == "cpu"
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert device.worker_device(0.25) == "cuda"
+    monkeypatch.setenv(device.DEVICE_ENV, "cuda")
+    assert device.worker_device(0.0) == "cuda"  # outside Ray, when asked
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.warns(RuntimeWarning, match="torch sees no CUDA device"):
+        assert device.worker_device(0.5) == "cpu"
+    monkeypatch.setenv(device.DEVICE_ENV, "tpu")
+    with pytest.warns(RuntimeWarning, match="neither cpu nor cuda"):
+        assert device.worker_device(0.0) == "cpu"
+    env: dict[str, str] = {}
+    monkeypatch.setattr(os, "environ", env)
+    device.prepare_jax("cuda", 0.25)
+    assert env == {"XLA_PYTHON_CLIENT_MEM_FRACTION": "0.23"}
+    device.prepare_jax("cpu", 0.0)
+    assert env["JAX_PLATFORMS"] == "cpu"
