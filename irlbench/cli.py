@@ -268,6 +268,10 @@ def cmd_run(args) -> int:
         print(note, file=sys.stderr)
     for what, err in summary.failures:
         print(f"FAILED {what}:\n  " + err.replace("\n", "\n  "), file=sys.stderr)
+    from irlbench.protocols.runner import lost_nodes
+
+    for node, held in lost_nodes(summary.failures).items():
+        print(f"Ray node {node} was lost with {len(held)} item(s) on it: " + "; ".join(held), file=sys.stderr)
     if summary.failures:
         print(f"{len(summary.failures)} failed; finished runs are kept. To retry the failed ones, rerun: "
               f"{args.resume_command}", file=sys.stderr)

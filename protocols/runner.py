@@ -24,6 +24,7 @@ import dataclasses
 import inspect
 import json
 import os
+import re
 import time
 import traceback
 import warnings
@@ -216,6 +217,8 @@ def _best_effort(fn: Callable[..., None], what: str = "this run") -> Callable[..
     return call
 
 
+HEAD_RESOURCE = "node:__internal_head__"
+"""The resource Ray gives its head node only."""
 DEFAULT_RETRIES = 3
 """How many times Ray reruns an item whose worker process or node died (``RayExecutor(retries=)``)."""
 LOCAL_NICENESS = 0
@@ -391,7 +394,9 @@ class RayExecutor(Executor):
         """The progress mailbox actor, started on first use; None if it cannot be (progress is best-effort)."""
         if self._mailbox_actor is None:
             try:
-                self._mailbox_actor = self._ray.remote(num_cpus=0, max_restarts=0)(_Mailbox).remote()
+                # On the head node (whose loss ends the cluster anyway): a lost worker node must not take it along.
+                head = {HEAD_RESOURCE: 0.001} if HEAD_RESOURCE in self._ray.cluster_resources() else None
+                self._mailbox_actor = self._ray.remote(num_cpus=0, max_restarts=0, resources=head)(_Mailbox).remote()
             except Exception as e:  # noqa: BLE001 - best-effort: no live progress, the runs go on
                 warnings.warn(f"no live progress: its Ray actor did not start ({type(e).__name__}: {e})",
                               RuntimeWarning, stacklevel=3)
@@ -525,16 +530,30 @@ def _lost_worker_errors() -> tuple[type[BaseException], ...]:
             rx.ObjectLostError)
 
 
+_RAY_NODE = re.compile(r"Node IP: ([^,\s]+), node ID: ([0-9a-f]+)")
+_LOST_NODE = re.compile(r"its node (\S+) \(id ([0-9a-f]+)\) was lost")
+
+
 def _describe_lost(e: BaseException, retries: int = 0) -> str:
-    """A task whose worker died (on every try): say so, where Ray says, and that a rerun retries it (the
-    traceback is Ray's, not the run's)."""
+    """A task whose worker died (on every try): say so, on which node where Ray says, and that a rerun retries it
+    (the traceback is Ray's, not the run's)."""
     name = type(e).__name__
-    cause = ("out of memory" if name == "OutOfMemoryError" else "its node was lost" if name == "NodeDiedError"
-             else "killed, out of memory, or its node lost")
+    node = _RAY_NODE.search(str(e))
+    cause = ("out of memory" if name == "OutOfMemoryError"
+             else f"its node {node[1]} (id {node[2][:12]}) was lost" if node
+             else "its node was lost" if name == "NodeDiedError" else "killed, out of memory, or its node lost")
     tries = f" on each of its {retries + 1} tries" if retries else ""
-    detail = next((line.strip() for line in str(e).splitlines() if "node" in line.lower() and line.strip()), "")
-    return (f"the Ray worker running it died{tries} ({name}: {cause}){f'; Ray: {detail[:200]}' if detail else ''}; "
-            "rerun the same command to retry it: finished runs are kept")
+    return (f"the Ray worker running it died{tries} ({name}: {cause}); rerun the same command to retry it: "
+            "finished runs are kept")
+
+
+def lost_nodes(failures: Iterable[tuple[str, str]]) -> dict[str, list[str]]:
+    """The nodes lost with work on them, each with what it held (from ``RunSummary.failures``)."""
+    lost: dict[str, list[str]] = {}
+    for what, error in failures:
+        if m := _LOST_NODE.search(error):
+            lost.setdefault(f"{m[1]} (id {m[2]})", []).append(what)
+    return lost
 
 
 def _describe(e: BaseException) -> str:

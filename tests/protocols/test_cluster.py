@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -192,8 +193,12 @@ def test_a_node_lost_for_good_names_its_runs_and_a_rerun_resumes_them(ray_tmpdir
         stop_node(c.nodes.pop("second"))  # the node is gone for good, with the run it held
         _, stderr = driver.communicate(timeout=240)
         assert driver.returncode == 1, stderr[-3000:]
-        assert "its node was lost" in stderr or "killed, out of memory, or its node lost" in stderr, stderr[-3000:]
-        assert "rerun the same command to retry it" in stderr
+        assert "rerun the same command to retry it" in stderr, stderr[-3000:]
+        # The node is named, with the run it held, and the progress display outlived it (its mailbox is on the
+        # driver's node).
+        assert re.search(r"Ray node \S+ \(id [0-9a-f]+\) was lost with 1 item\(s\) on it: run: env_reward on "
+                         r"toy/reach\S* seed \d", stderr), stderr[-3000:]
+        assert "live progress stopped" not in stderr
         runs = out / "toy-cluster" / "smoke" / "runs"
         assert {p.stem for p in runs.glob("*.json")}.isdisjoint(held)
         again = drive(c, proto, "--retries", "0")  # on the head alone: the held run is done now
