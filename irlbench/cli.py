@@ -168,15 +168,13 @@ def _ray_executor(args):
 
 def ray_arguments(sp) -> None:
     """The flags of the commands that run a protocol on Ray."""
-    from irlbench.protocols.runner import DEFAULT_RETRIES
-
     sp.add_argument("--address", help="Ray cluster address: host:port (the head's GCS port) or ray://host:10001 "
                                       "(Ray Client); default: $RAY_ADDRESS, else a local Ray")
     sp.add_argument("--workers", type=int, help="local Ray CPUs (default: all cores)")
     sp.add_argument("--serial", action="store_true", help="run in this process, without Ray")
-    sp.add_argument("--retries", type=int, default=DEFAULT_RETRIES,
-                    help="times a run is tried again when its Ray worker or node dies (default %(default)s); its "
-                         "own errors are never retried")
+    sp.add_argument("--retries", type=int,
+                    help="times a run is tried again when its Ray worker or node dies (default 3); its own errors "
+                         "are never retried")
     sp.add_argument("--nice", type=int, metavar="N",
                     help="niceness of a local Ray's workers, 0-19 (default 0, as this command; give e.g. 15 to "
                          "yield the cores to other work on a shared machine). A cluster keeps its own setting")
@@ -212,8 +210,6 @@ def _resume_command(args, *, how: bool = True) -> str:
     ``--out`` when not the default and selection; with ``how``, also its executor flags."""
     import shlex
 
-    from irlbench.protocols.runner import DEFAULT_RETRIES
-
     parts = ["irlbench", args.command, shlex.quote(str(args.protocol)), "--profile", args.profile]
     if args.out != DEFAULT_OUT:
         parts += ["--out", shlex.quote(str(args.out))]
@@ -223,7 +219,7 @@ def _resume_command(args, *, how: bool = True) -> str:
     if how:
         parts += [f"--address {shlex.quote(args.address)}"] if args.address else []
         parts += [f"--workers {args.workers}"] if args.workers else []
-        parts += [f"--retries {args.retries}"] if args.retries != DEFAULT_RETRIES else []
+        parts += [f"--retries {args.retries}"] if args.retries is not None else []
         parts += [f"--nice {args.nice}"] if args.nice is not None else []
         parts += [f"--setup-hook {shlex.quote(args.setup_hook)}"] if args.setup_hook else []
         parts += [f"--gpus-per-{k} {g:g}" for k, g in (("fit", args.gpus_per_fit), ("run", args.gpus_per_run))

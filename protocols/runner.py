@@ -325,13 +325,13 @@ class RayExecutor(Executor):
     (Ray Client, from anywhere that reaches the head)."""
 
     def __init__(self, address: str | None = None, num_cpus: int | None = None, setup_hook: str | None = None, *,
-                 retries: int = DEFAULT_RETRIES, nice: int | None = None, num_gpus: int | None = None,
+                 retries: int | None = None, nice: int | None = None, num_gpus: int | None = None,
                  gpus_per_fit: float | None = None, gpus_per_run: float | None = None):
         """``setup_hook``: ``"module.function"`` every worker runs first (e.g. to register an outside task).
 
         ``retries``: how many times Ray runs an item again whose worker process or node died (killed, out of
-        memory, node lost); an error of the item's own code is never retried. Items are seeded, so a retried
-        one gives the record an undisturbed one would.
+        memory, node lost; default ``DEFAULT_RETRIES``); an error of the item's own code is never retried. Items
+        are seeded, so a retried one gives the record an undisturbed one would.
 
         ``nice``: the niceness of a local Ray's workers (default ``LOCAL_NICENESS``, 0: as the driver; Ray's own
         default is 15, which lets any other job on the machine starve them). A cluster's workers keep the
@@ -348,6 +348,7 @@ class RayExecutor(Executor):
 
         import ray
 
+        retries = DEFAULT_RETRIES if retries is None else retries
         if retries < 0:
             raise ConfigError(f"retries must be 0 or more, not {retries}")
         if nice is not None and not 0 <= nice <= 19:

@@ -20,7 +20,19 @@ CLAIMS: dict[str, str] = {
 }
 
 ORDERINGS: dict[str, tuple[tuple[str, str, str], ...]] = {
+    # Appendix D: GraphIRL comparable to XIRL, both well above TCN and LIFS, per embodiment (Standard, Diverse).
+    "fig13": (("graphirl", "~", "xirl"), ("graphirl", ">", "tcn"), ("graphirl", ">", "lifs"),
+              ("xirl", ">", "tcn"), ("xirl", ">", "lifs")),
+    # Main paper: trained on Standard, tested on Diverse, GraphIRL above every vision baseline.
+    "xmagical-cross-env": (("graphirl", ">", "xirl"), ("graphirl", ">", "tcn"), ("graphirl", ">", "lifs")),
     # Appendix G: env reward >= GraphIRL > XIRL > TCN on the state Pusher (final success).
     "fig15": (("env_reward", ">=", "graphirl"), ("graphirl", ">", "xirl"), ("xirl", ">", "tcn")),
 }
-"""The method orderings the paper reports, as ``(a, relation, b)``; reports check ours against them."""
+"""The method orderings the paper reports, as ``(a, relation, b)`` (``reports.ordering``: ``>``, ``>=``, ``~``
+comparable); reports check ours against them, task by task."""
+
+TRENDS: dict[str, tuple[tuple[str, str, str], ...]] = {
+    # Appendix F: XIRL on Reach degrades significantly with fewer demos; GraphIRL's success does not.
+    "fig14": (("xirl", "xarm/reach", "degrades"), ("graphirl", "xarm/reach", "flat")),
+}
+"""The demo-count trends the paper reports, as ``(method, task prefix, "degrades" | "flat")``."""

@@ -39,8 +39,16 @@ from irlbench.reports.figures import (
     in_order,
     reward_curve_figure,
 )
-from irlbench.reports.ordering import AT_FLOOR, FLOOR, check_ordering, ordering_markdown
-from irlbench.reports.published import CLAIMS, ORDERINGS, PUBLISHED
+from irlbench.reports.ordering import (
+    AT_CHANCE,
+    AT_FLOOR,
+    FLOOR,
+    check_ordering,
+    check_trend,
+    ordering_markdown,
+    trend_markdown,
+)
+from irlbench.reports.published import CLAIMS, ORDERINGS, PUBLISHED, TRENDS
 from irlbench.reports.stats import MIN_RUNS, aggregate_iqm, summarize
 from irlbench.reports.tables import boxes_of, curves_frame, finals_frame, method_label
 
@@ -140,6 +148,15 @@ def zero_action_rows(folder: Path, results: list) -> list[dict[str, Any]]:
         if (p["task"], p["seed"], p["eval_episodes"], p["eval_seed_offset"]) in wanted:
             rows.append({"task": p["task"], "seed": p["seed"], **rec.values})
     return sorted(rows, key=lambda r: (r["task"], r["seed"]))  # by seed: the bootstrap interval depends on order
+
+
+def chance_levels(rows: list[dict[str, Any]], metric: str) -> dict[str, np.ndarray]:
+    """Per task, the zero-action policy's ``metric`` per seed (``zero_action_rows``): the claims' chance level."""
+    out: dict[str, list[float]] = {}
+    for r in rows:
+        if r.get(metric) is not None:
+            out.setdefault(r["task"], []).append(float(r[metric]))
+    return {t: np.asarray(v) for t, v in out.items()}
 
 
 def zero_action_markdown(rows: list[dict[str, Any]], order, metric: str, profile: str) -> list[str]:
@@ -430,24 +447,47 @@ def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration
     if rec.published in CLAIMS or rec.name in CLAIMS:
         lines += ["", f"The paper's claim: {CLAIMS.get(rec.published) or CLAIMS[rec.name]}"]
     ordering = ORDERINGS.get(rec.published) or ORDERINGS.get(rec.name)
+    zero_rows = zero_action_rows(folder, results)
+    chance = chance_levels(zero_rows, metric)
+    verdicts = []
     if ordering:
-        table = check_ordering(finals, metric, ordering)
+        table = check_ordering(finals, metric, ordering, chance=chance)
+        verdicts.append(table)
         lines += ["", "## The paper's ordering of methods", "",
-                  f"Final {metric} per method (profile `{profile}`, n = seeds); one-sided Mann–Whitney U over seeds "
-                  "(see `reports/ordering.py` for the verdicts).", "", *ordering_markdown(table, metric)]
+                  f"Final {metric} per method (profile `{profile}`, n = seeds); Mann–Whitney U over seeds, one-sided "
+                  "for `>` and `>=`, two-sided for `~` (comparable). A comparison is *not testable* where neither "
+                  "method beats the zero-action policy on the task (one-sided test against its runs, below): this "
+                  "budget has not taken either off the chance level (see `reports/ordering.py` for the verdicts).",
+                  "", *ordering_markdown(table, metric)]
         if (table.verdict == "differs").any():
             lines += ["", "Where ours differs from the paper, the deviations listed at the end of this report "
                       "(budgets far below the paper's, our own task and demo renderings, randomly initialised "
                       "encoders) are the first suspects; no claim about the methods follows from a differing row "
                       "at this profile."]
+        if (table.verdict == AT_CHANCE).any():
+            lines += ["", "A row *not testable* here neither supports nor contradicts the paper: at this profile's "
+                      "budget (the env steps column above) neither method's runs are above the zero-action "
+                      "policy's; the offline reward check is this profile's evidence on the rewards themselves."]
         if (table.verdict == AT_FLOOR).any():
             lines += ["", f"A row *at the floor* has both methods' mean final {metric} below {FLOOR:g}: at this "
                       "profile's budget (the env steps column above) neither method has been taken off zero, so "
                       "the row neither supports nor contradicts the paper; the budgets are in the deviations "
                       "below, and the offline reward check is this profile's evidence on the rewards themselves."]
+    trends = TRENDS.get(rec.published) or TRENDS.get(rec.name)
+    if trends:
+        table = check_trend(finals, metric, trends, chance=chance)
+        verdicts.append(table)
+        lines += ["", "## The paper's trend over demo counts", "",
+                  f"Final {metric} of one method at the most demos against the fewest (profile `{profile}`, n = "
+                  "seeds); `degrades`: one-sided Mann–Whitney U (the most above the fewest), `flat`: two-sided (no "
+                  "difference). Not testable where the method beats the zero-action policy at neither count.", "",
+                  *trend_markdown(table, metric)]
+    if verdicts:
+        pd.concat(verdicts, ignore_index=True).assign(protocol=rec.name, profile=profile).to_json(
+            folder / "verdicts.json", orient="records", indent=1)
     lines += aggregate_markdown(finals, metric, profile, rec.methods)
     lines += secondary_markdown(finals, cells, profile, ordering)
-    lines += zero_action_markdown(zero_action_rows(folder, results), rec.tasks, metric, profile)
+    lines += zero_action_markdown(zero_rows, rec.tasks, metric, profile)
     lines += ["", f"![{metric}]({figures[0].name})", ""]
 
     # The offline reward check: one measurement record per fitted reward (task, method, demo count), made by

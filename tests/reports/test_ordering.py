@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 import pytest
 
-from irlbench.reports.ordering import AT_FLOOR, check_ordering, ordering_markdown
-from irlbench.reports.published import ORDERINGS
+from irlbench.reports.ordering import (
+    AT_CHANCE,
+    AT_FLOOR,
+    check_ordering,
+    check_trend,
+    ordering_markdown,
+    trend_markdown,
+)
+from irlbench.reports.published import ORDERINGS, TRENDS
 
 
 def _finals(values: dict[str, list[float]]) -> pd.DataFrame:
@@ -54,5 +62,63 @@ def test_missing_method_and_bad_relation():
     assert t.loc["graphirl > xirl", "verdict"] == "not measured"
     assert "holds" in t.loc["env_reward >= graphirl", "verdict"]
     assert any("not measured" in line for line in ordering_markdown(t.reset_index(), "success"))
-    with pytest.raises(ValueError, match="relation"):
+    with pytest.raises(ValueError, match="relation must be one of >, >=, ~"):
         check_ordering(finals, "success", [("env_reward", "<", "graphirl")])
+
+
+def test_comparable_holds_unless_a_two_sided_test_separates_them():
+    finals = _finals({"graphirl": [0.5, 0.6, 0.55, 0.58, 0.52], "xirl": [0.54, 0.5, 0.62, 0.56, 0.5],
+                      "tcn": [0.0, 0.02, 0.01, 0.0, 0.03], "lifs": [0.9, 0.95, 0.92, 0.97, 0.91]})
+    t = check_ordering(finals, "success", ORDERINGS["fig13"]).set_index("claim")
+    assert t.loc["graphirl ~ xirl", "verdict"] == "holds within noise" and t.loc["graphirl ~ xirl", "p_value"] > 0.05
+    assert t.loc["graphirl > tcn", "verdict"] == "holds"
+    assert t.loc["graphirl > lifs", "verdict"] == "differs"  # lifs far above
+    far = _finals({"graphirl": [0.9, 0.92, 0.95, 0.91, 0.93], "xirl": [0.1, 0.12, 0.11, 0.14, 0.1]})
+    assert check_ordering(far, "success", [("graphirl", "~", "xirl")]).verdict[0] == "differs"
+
+
+def test_a_comparison_neither_side_of_which_beats_the_zero_action_policy_is_not_testable():
+    # Push at small: the zero-action policy succeeds by chance (the cube starts near the goal) as often as both.
+    finals = _finals({"graphirl": [0.08, 0.1, 0.05, 0.12, 0.06], "xirl": [0.02, 0.04, 0.0, 0.03, 0.01]})
+    chance = {"mujoco/state-pusher": np.array([0.06, 0.1, 0.04, 0.08, 0.06])}
+    without = check_ordering(finals, "success", [("graphirl", ">", "xirl")]).verdict[0]
+    assert without == "holds"  # above the absolute floor, and graphirl's seeds all beat xirl's
+    t = check_ordering(finals, "success", [("graphirl", ">", "xirl")], chance=chance)
+    assert t.verdict[0] == AT_CHANCE and t.p_value[0] < 0.05  # the test is still shown
+    tiny = _finals({"graphirl": [0.04, 0.0, 0.06, 0.0, 0.02], "xirl": [0.0] * 5})  # beats an all-zero chance
+    assert check_ordering(tiny, "success", [("graphirl", ">", "xirl")],
+                          chance={"mujoco/state-pusher": np.zeros(5)}).verdict[0] == AT_FLOOR  # but at the floor
+    above = {"mujoco/state-pusher": np.zeros(5)}
+    assert check_ordering(finals, "success", [("graphirl", ">", "xirl")], chance=above).verdict[0] == "holds"
+
+
+def _demo_finals(values: dict[tuple[str, int], list[float]]) -> pd.DataFrame:
+    return pd.DataFrame([{"task": "xarm/reach:xarm:standard", "method": m, "n_demos": n, "seed": i, "success": v}
+                         for (m, n), vs in values.items() for i, v in enumerate(vs)])
+
+
+def test_trends_over_demo_counts():
+    finals = _demo_finals({("xirl", 256): [0.9, 0.8, 0.85, 0.95, 0.9], ("xirl", 64): [0.5] * 5,
+                           ("xirl", 16): [0.1, 0.2, 0.0, 0.1, 0.15],
+                           ("graphirl", 256): [1.0, 1.0, 0.95, 1.0, 1.0], ("graphirl", 16): [1.0, 0.95, 1.0, 1.0, 0.9]})
+    t = check_trend(finals, "success", TRENDS["fig14"]).set_index("claim")
+    assert t.loc["xirl degrades with fewer demos", "verdict"] == "holds"
+    assert (t.loc["xirl degrades with fewer demos", "most"], t.loc["xirl degrades with fewer demos", "fewest"]) \
+        == (256, 16)
+    assert t.loc["graphirl flat with fewer demos", "verdict"] == "holds within noise"
+    flipped = _demo_finals({("xirl", 256): [0.1] * 5, ("xirl", 16): [0.5, 0.6, 0.4, 0.5, 0.55],
+                            ("graphirl", 256): [1.0] * 5, ("graphirl", 16): [0.1, 0.0, 0.2, 0.1, 0.0]})
+    t = check_trend(flipped, "success", TRENDS["fig14"]).set_index("claim")
+    assert t.loc["xirl degrades with fewer demos", "verdict"] == "does not hold"
+    assert t.loc["graphirl flat with fewer demos", "verdict"] == "does not hold"
+    floor = _demo_finals({("xirl", 256): [0.0] * 5, ("xirl", 16): [0.0] * 5})
+    assert check_trend(floor, "success", [("xirl", "xarm/reach", "degrades")]).verdict[0] == AT_FLOOR
+    chance = _demo_finals({("xirl", 256): [0.5, 0.6, 0.55, 0.5, 0.6], ("xirl", 16): [0.4, 0.45, 0.5, 0.4, 0.45]})
+    t = check_trend(chance, "success", [("xirl", "xarm/reach", "degrades")],
+                    chance={"xarm/reach:xarm:standard": np.array([0.5, 0.6, 0.55, 0.6, 0.5])})
+    assert t.verdict[0] == AT_CHANCE and t.p_value[0] < 0.05  # the most beat the fewest, but not chance
+    one = check_trend(_demo_finals({("xirl", 16): [0.5]}), "success", [("xirl", "xarm", "degrades")])
+    assert one.verdict[0] == "not measured (one demo count)"
+    assert any("256" in line for line in trend_markdown(check_trend(finals, "success", TRENDS["fig14"]), "success"))
+    with pytest.raises(ValueError, match="trend must be one of"):
+        check_trend(finals, "success", [("xirl", "xarm", "improves")])
