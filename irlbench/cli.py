@@ -284,6 +284,19 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_summary(args) -> int:
+    from irlbench.reports.summary import summary_markdown, write_summary
+    from irlbench.tasks.errors import ConfigError
+
+    if not args.out.is_dir():
+        raise ConfigError(f"no results folder at {args.out}: give --out the folder `irlbench run` wrote into")
+    if args.write:
+        print(f"summary written to {write_summary(args.out, args.write)}")
+    else:
+        print(summary_markdown(args.out))
+    return 0
+
+
 def cmd_reward_check(args) -> int:
     from irlbench.reports.reward_check import parse_overrides, reward_check
 
@@ -549,6 +562,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="no effect, kept for old scripts: the report measures nothing (`irlbench run` does)")
     out_arg(sp)
     sp.set_defaults(fn=cmd_report)
+
+    sp = sub.add_parser("summary", help="one row per paper claim tested, from the verdicts of every report under "
+                                        "--out, with links to the reports")
+    sp.add_argument("--write", type=Path, metavar="FILE", help="write the page there (e.g. reports/README.md) "
+                                                               "instead of printing it")
+    out_arg(sp)
+    sp.set_defaults(fn=cmd_summary)
     return p
 
 
