@@ -238,7 +238,7 @@ def _gpu_shares(cluster_gpus: float, per_fit: float | None, per_run: float | Non
             raise ConfigError(f"--gpus-per-{kind} {asked:g} asks for a GPU, but the Ray cluster has none: its "
                               f"{kind}s could never start. Leave it out to run on the CPU")
         share = default if asked is None and cluster_gpus else (asked or 0.0)
-        shares[kind] = min(share, 1.0) if share <= 1 else float(int(share))
+        shares[kind] = min(share, 1.0)  # a fit or run uses one device
     return shares
 
 
