@@ -215,6 +215,7 @@ def _resume_command(args, *, how: bool = True) -> str:
         parts += ["--out", shlex.quote(str(args.out))]
     parts += [f"--task {shlex.quote(t)}" for t in args.task or ()]
     parts += [f"--method {shlex.quote(m)}" for m in args.method or ()]
+    parts += [f"--seed {s}" for s in args.seed or ()]
     parts += [flag for flag, on in (("--allow-mixed", args.allow_mixed), ("--no-reuse", args.no_reuse)) if on]
     if how:
         parts += [f"--address {shlex.quote(args.address)}"] if args.address else []
@@ -243,7 +244,7 @@ def cmd_run(args) -> int:
 
     args.resume_command = _resume_command(args)  # main prints it if this is interrupted
     proto = load_protocol(args.protocol)
-    runs = select_runs(proto.expand(args.profile), args.task or (), args.method or ())
+    runs = select_runs(proto.expand(args.profile), args.task or (), args.method or (), args.seed or ())
     print(f"{proto.name} at profile {args.profile}: {len(runs)} runs, then their measurements; results in {args.out}",
           file=sys.stderr)
     start, started = _executor_factory(args)
@@ -251,7 +252,7 @@ def cmd_run(args) -> int:
     try:
         summary = run_protocol(proto, args.profile, args.out, start, progress=progress, live=True,
                                allow_mixed=args.allow_mixed, tasks=args.task or (), methods=args.method or (),
-                               reuse=not args.no_reuse, refit_missing=args.refit_missing)
+                               seeds=args.seed or (), reuse=not args.no_reuse, refit_missing=args.refit_missing)
     finally:
         progress.close()  # a status line left on the terminal: cleared before anything else is printed
         for executor in started:
@@ -489,6 +490,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="train every run here, even one another protocol under --out has already computed")
         sp.add_argument("--task", action="append", help="only runs on this task spec prefix (repeatable)")
         sp.add_argument("--method", action="append", help="only runs of this method (repeatable)")
+        sp.add_argument("--seed", action="append", type=int,
+                        help="only runs of this RL seed (repeatable): a long protocol seed by seed, each landing "
+                             "whole runs")
         sp.add_argument("--refit-missing", action="store_true",
                         help="fit again the reward models a measurement needs that are no longer in the cache "
                              "(as long as the original fits took); without it such measurements are skipped")

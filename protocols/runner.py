@@ -699,6 +699,10 @@ def select_runs(runs: list[RunSpec], tasks: Iterable[str] = (), methods: Iterabl
     for m in methods:
         if m not in known_methods:
             raise ConfigError(f"--method {m!r} is not one of the protocol's methods: {', '.join(known_methods)}")
+    known_seeds = sorted({r.seed for r in runs})
+    for s in seeds:
+        if s not in known_seeds:
+            raise ConfigError(f"--seed {s} is not one of the profile's RL seeds: {', '.join(map(str, known_seeds))}")
     return [r for r in runs if (not tasks or any(r.task.startswith(t) for t in tasks))
             and (not methods or r.method in methods) and (not seeds or r.seed in seeds)]
 

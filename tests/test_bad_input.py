@@ -234,6 +234,7 @@ CASES = [
          ("unknown method 'grafirl'", "did you mean 'graphirl'")),
     Case("method-not-in-protocol", lambda ws: run_toy(ws, "--method", "xirl"),
          ("--method 'xirl'", "env_reward, graphirl")),
+    Case("seed-not-in-profile", lambda ws: run_toy(ws, "--seed", "7"), ("--seed 7", "RL seeds: 0")),
     Case("preset-unknown", lambda ws: ["fit", "graphirl", "toy/reach", "--preset", "fast", "--out", out(ws)],
          ("preset of method 'graphirl' 'fast'", "known:")),
     Case("embodiment-unknown", lambda ws: ["demos", "toy/reach:robot", "--out", out(ws)], ("'robot'", "known:")),

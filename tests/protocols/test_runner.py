@@ -139,6 +139,29 @@ def test_select_runs_by_task_and_method(tmp_path):
     assert summary.total == 2 and summary.finished == 2
 
 
+def test_a_protocol_runs_seed_by_seed_and_the_seeds_add_up_to_the_whole(tmp_path):
+    """``irlbench run --seed N``: only that RL seed's runs (and the fits they read); the next seed adds its own and
+    skips none of the first; an unknown seed is refused naming the profile's seeds."""
+    from irlbench.cli import main
+    from irlbench.protocols.runner import select_runs
+    from irlbench.tasks.errors import ConfigError
+
+    proto = load_protocol(write(tmp_path, TOY))
+    runs = proto.expand("smoke")
+    assert {r.seed for r in runs} == {0, 1}
+    assert {r.seed for r in select_runs(runs, seeds=[1])} == {1}
+    with pytest.raises(ConfigError, match="--seed 5 is not one of the profile's RL seeds: 0, 1"):
+        select_runs(runs, seeds=[5])
+    toml, out = str(write(tmp_path, TOY)), str(tmp_path / "out")
+    assert main(["run", toml, "--profile", "smoke", "--serial", "--out", out, "--seed", "1"]) == 0
+    folder = tmp_path / "out" / proto.name / "smoke" / "runs"
+    first = {p.name: p.read_bytes() for p in folder.glob("*.json")}
+    assert {json.loads(b)["spec"]["seed"] for b in first.values()} == {1} and len(first) == len(runs) // 2
+    summary = run_protocol(proto, "smoke", tmp_path / "out", SerialExecutor())
+    assert summary.skipped == len(first) and summary.finished == len(runs) - len(first)
+    assert all((folder / name).read_bytes() == b for name, b in first.items())  # seed 1's runs untouched
+
+
 def test_a_run_another_protocol_computed_is_reused_not_retrained(tmp_path):
     out = tmp_path / "out"
     first = run_protocol(load_protocol(write(tmp_path, TOY)), "smoke", out, SerialExecutor())
