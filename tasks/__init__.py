@@ -43,6 +43,28 @@ def task_code(spec: str | TaskSpec) -> int:
     return TASK_CODE.get(TaskSpec.parse(spec).task, 1)
 
 
+DEMONSTRATOR_CODE: dict[tuple[str, str], int] = {
+    # 2: the hand's push ends holding behind the pushed object, without withdrawing (issue 23: the withdrawal made
+    # every reward's goal a hand far from the object, a pose the robot's pushes never reach)
+    ("xarm/push", "hand"): 2,
+    ("mujoco/state-pusher", "hand"): 2,
+}
+"""A demonstrator's code version on a task family: bump it when a change to how that demonstrator records demos
+changes them, so its demo recipes and fit keys change (and the learned-reward runs reading them) while the env and
+every env-reward run keep their ids. Not listed: version 1, every id as before versions existed."""
+
+
+def demonstrator_code(spec: str | TaskSpec, demonstrator: str) -> int:
+    """The code version of ``demonstrator``'s demos on ``spec``'s family (:data:`DEMONSTRATOR_CODE`); ``""`` is
+    the family's default demonstrator. Cheap: makes no env."""
+    family = TaskSpec.parse(spec).task
+    if not any(f == family for f, _ in DEMONSTRATOR_CODE):
+        return 1
+    if not demonstrator:  # only for a listed family: its module is imported, no env made
+        demonstrator = get_task(family).demonstrators[0]
+    return DEMONSTRATOR_CODE.get((family, demonstrator), 1)
+
+
 # gymnasium ids: entry points are "module:Class" strings, imported at gym.make (the env's module is the
 # task's: a Task's ``gym_id`` names the same id, which the tests check).
 GYM_ENVS: dict[str, dict[str, Any]] = {
@@ -85,6 +107,7 @@ register_gym_envs()
 
 __all__ = [
     "GYM_ENVS",
+    "DEMONSTRATOR_CODE",
     "TASK_CODE",
     "ConfigError",
     "CorruptFileError",

@@ -166,11 +166,13 @@ class DemoRequest:
         object.__setattr__(self, "views", tuple(self.views))
 
     def recipe(self) -> str:
-        from irlbench.tasks import task_code
+        from irlbench.tasks import demonstrator_code, task_code
 
         d = {**asdict(self), "code": DEMO_CODE_VERSION, "format": FORMAT_VERSION}
         if task_code(self.spec) != 1:
             d["task_code"] = task_code(self.spec)
+        if demonstrator_code(self.spec, self.demonstrator) != 1:
+            d["demonstrator_code"] = demonstrator_code(self.spec, self.demonstrator)
         return content_hash(d)
 
     def command(self) -> str:
@@ -225,11 +227,15 @@ class DemoSelection:
             d["detector"] = [list(kv) for kv in self.detector]
         if self.subset_seed is None:
             del d["subset_seed"]
-        from irlbench.tasks import task_code
+        from irlbench.tasks import demonstrator_code, task_code
 
         codes = {spec: task_code(spec) for spec in self.specs if task_code(spec) != 1}
         if codes:  # a family's new code is another selection (its fits are refitted); version 1: as before
             d["task_code"] = codes
+        made_by = {spec: demonstrator_code(spec, self.demonstrator) for spec in self.specs}
+        made_by = {spec: c for spec, c in made_by.items() if c != 1}
+        if made_by:  # so is a demonstrator's new code
+            d["demonstrator_code"] = made_by
         return d
 
     def order(self, pool: int) -> np.ndarray:

@@ -97,20 +97,23 @@ def push_edge(direction: float) -> tuple[str, float, float]:
 
 def push_path(rng: np.random.Generator, start: np.ndarray, obj_xy: np.ndarray, goal_xy: np.ndarray, steps: int,
               *, object_half: float, palm_z: float, clear_z: float, settle: float) -> dict[str, Any]:
-    """A scripted human push: the hand reaches behind the object, pushes it to near the goal, withdraws.
+    """A scripted human push: the hand reaches behind the object, pushes it to near the goal, and holds there.
 
     The palm (the effector point) approaches over the object to a point behind it on the line to
     the goal, turned so that a hand edge (:func:`push_edge`) faces the push direction; it then
     pushes the object in one straight min-jerk stroke to within ``settle`` of the goal (the object
-    keeps its offset from the palm and turns a little, as a pushed box does), holds, and withdraws.
+    keeps its offset from the palm and turns a little, as a pushed box does) and holds behind it: the demo ends
+    when the push is done, as the Reach demos end over the goal. It does not withdraw: a hand drawn back off the
+    object in the last frames made every learned reward's goal (the demos' last frames) a hand far from the object,
+    a pose the robot's pushes never reach; GraphIRL's reward on Push then ranked the robot's progress backwards
+    (issue 23: τ along the expert -0.25, goal specificity 0.06; +0.13 and 1.00 with the withdrawal cut).
     ``clear_z`` is the height the palm passes over the object at; ``steps`` the observations.
 
     Returns ``palm`` (T, 3), ``hand_yaw`` (T,), ``obj_xy`` (T, 2), ``obj_yaw`` (T,) and ``edge``.
     """
     delay = int(rng.integers(0, 5))
     hold = int(rng.integers(3, 7))
-    retreat = int(rng.integers(3, 7))
-    travel = max(steps - 1 - delay - hold - retreat, 10)
+    travel = max(steps - 1 - delay - hold, 10)
     u = goal_xy - obj_xy
     u = u / max(float(np.linalg.norm(u)), 1e-9)
     edge, yaw_push, reach = push_edge(math.atan2(u[1], u[0]))
@@ -130,10 +133,8 @@ def push_path(rng: np.random.Generator, start: np.ndarray, obj_xy: np.ndarray, g
     press = segment(rng, pre, contact, n_pre, wobble=0.0)
     stroke = segment(rng, contact, finish, n_push, wobble=0.0)
     stroke[:, :2] += tremor(rng, np.linspace(0, 1, n_push), 0.002)[:, :2] * 0.5
-    back = finish + np.array([*(-u * rng.uniform(0.04, 0.08)), rng.uniform(0.03, 0.07)])
-    leave = segment(rng, finish, back, retreat, wobble=0.0)
     palm = np.concatenate([np.repeat(start[None], delay + 1, axis=0), approach, press, stroke,
-                           np.repeat(finish[None], hold, axis=0), leave])
+                           np.repeat(finish[None], hold, axis=0)])
     T = len(palm)
     yaw0 = rng.uniform(-0.4, 0.4)
     k0, k1 = delay + 1, delay + 1 + n_approach

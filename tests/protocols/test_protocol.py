@@ -233,3 +233,30 @@ def test_a_task_familys_code_version_changes_its_ids_and_no_others(monkeypatch):
     monkeypatch.setitem(tasks.TASK_CODE, "xarm/reach", 1)  # version 1 hashes as an unlisted family
     assert before["reach"] == (reach.run_id, reach.work_id, reach.fit.key)
     assert DemoRequest(spec="xarm/reach", n=2).recipe() == recipe
+
+
+def test_a_demonstrators_code_version_changes_its_demos_fits_and_runs_but_not_the_env_rewards(monkeypatch):
+    """A change to how one demonstrator records (``tasks.DEMONSTRATOR_CODE``) refits what learns from its demos and
+    keeps every id that does not read them: the robot demonstrator's demos, env-reward runs, other families."""
+    import irlbench.tasks as tasks
+    from irlbench.tasks.demos import DemoRequest
+
+    assert tasks.demonstrator_code("xarm/push", "hand") == 2 and tasks.demonstrator_code("xarm/push", "") == 2
+    assert tasks.demonstrator_code("xarm/push", "xarm") == 1 and tasks.demonstrator_code("xarm/reach", "hand") == 1
+
+    def ids():
+        grid = load_protocol("fig15").expand("smoke") + load_protocol("fig14").expand("smoke")
+        return {(r.task, r.method, r.seed, r.demos.n if r.demos else 0): (r.run_id, r.fit.key) for r in grid}
+
+    def recipes():
+        return {(d, who): DemoRequest(spec=d, n=2, demonstrator=who).recipe()
+                for d in ("xarm/reach", "xarm/push") for who in ("", "hand", "xarm")}
+
+    before, made = ids(), recipes()
+    monkeypatch.setitem(tasks.DEMONSTRATOR_CODE, ("xarm/reach", "hand"), 2)
+    after, remade = ids(), recipes()
+    changed = {k for k in before if before[k] != after[k]}
+    assert changed and all(k[0].startswith("xarm/reach") and k[1] != "env_reward" for k in changed)
+    assert {k for k in made if made[k] != remade[k]} == {("xarm/reach", ""), ("xarm/reach", "hand")}
+    monkeypatch.delitem(tasks.DEMONSTRATOR_CODE, ("xarm/reach", "hand"))
+    assert ids() == before and recipes() == made

@@ -273,3 +273,27 @@ def test_demos_are_deterministic_with_frames(case: Case, demonstrator: str):
     plain = task.record_demo(spec, demonstrator, 11)
     np.testing.assert_array_equal(plain.boxes, a.boxes)
     np.testing.assert_array_equal(plain.states, a.states)
+
+
+@pytest.mark.parametrize("spec", ["xarm/push", "mujoco/state-pusher"])
+def test_a_hand_push_demo_ends_holding_behind_the_object_it_pushed(spec):
+    """The hand's push demos end when the push is done: after the object's last move the hand holds still behind
+    it for a few frames and does not draw back (a withdrawal made every learned reward's goal a hand far from the
+    object, which the robot never does; ``tasks.DEMONSTRATOR_CODE`` 2)."""
+    task = get_task(spec)
+    tspec = task.resolve(spec)
+
+    def centres(b):
+        return np.stack([(b[..., 0] + b[..., 2]) / 2, (b[..., 1] + b[..., 3]) / 2], -1)
+
+    for seed in range(6):
+        demo = task.record_demo(tspec, "hand", seed)
+        c = centres(demo.boxes)
+        hand, obj = c[:, 0], c[:, 1]
+        moved = np.flatnonzero(np.linalg.norm(np.diff(obj, axis=0), axis=1) > 1e-4)
+        assert len(moved), f"seed {seed}: the object never moved"
+        last = moved[-1] + 1  # the object's last new position
+        assert len(demo) - last >= 3, f"seed {seed}: only {len(demo) - last} frames after the push"
+        drift = np.linalg.norm(hand[last:] - hand[last], axis=1).max()
+        assert drift < 2e-3, f"seed {seed}: the hand moves {drift:.3f} (image units) after the push"
+        assert demo.success
