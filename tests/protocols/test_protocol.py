@@ -189,14 +189,15 @@ def test_builtin_protocol_smoke_demos_pass_every_methods_demo_checks(name, tmp_p
     from irlbench.methods.registry import get_learner
     
     checked = set()
-    for r in load_protocol(name).expand("smoke"):
+    proto = load_protocol(name)
+    for r in proto.expand("smoke"):
         if r.demos is None or r.fit.key in checked:
             continue
         checked.add(r.fit.key)
         learner = get_learner(r.method)
         demos = r.demos.load(tmp_path / "cache" / "demos")
         learner.check_demos(demos, learner.make_config(dict(r.method_config)))
-    assert checked or name.startswith("env-reward") or name == "sac-backends"  # env reward only: no demos
+    assert checked or set(proto.methods) == {"env_reward"}  # the env reward only: no demos to check
 
 
 def test_rl_fields_added_later_keep_stored_run_ids(tmp_path):
