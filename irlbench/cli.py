@@ -285,6 +285,18 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_archive(args) -> int:
+    from irlbench.protocols.archive import archive_results
+    from irlbench.protocols.protocol import load_protocol
+
+    proto = load_protocol(args.protocol)
+    where = args.archive or Path(args.out).parent / "archive"
+    done = archive_results(proto, args.profile, args.out, where, args.why, stale_only=args.stale)
+    kept = f"; {done.kept} current run(s) stay in place" if args.stale else ""
+    print(f"archived {done.runs} run record(s) of {proto.name} at {args.profile} into {done.folder}{kept}")
+    return 0
+
+
 def cmd_summary(args) -> int:
     from irlbench.reports.summary import summary_markdown, write_summary
     from irlbench.tasks.errors import ConfigError
@@ -566,6 +578,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="no effect, kept for old scripts: the report measures nothing (`irlbench run` does)")
     out_arg(sp)
     sp.set_defaults(fn=cmd_report)
+
+    sp = sub.add_parser("archive", help="move a protocol's results of an older version (or, with --stale, only the "
+                                        "runs its current grid no longer holds) to a labelled archive folder")
+    sp.add_argument("protocol", help="protocol name or path to a .toml file")
+    sp.add_argument("--profile", default="small", choices=["smoke", "small", "paper"])
+    sp.add_argument("--why", required=True, help="why they are archived: written into the archive's README")
+    sp.add_argument("--stale", action="store_true",
+                    help="move only the run records whose ids the protocol's current grid no longer holds")
+    sp.add_argument("--archive", type=Path, help="where archive folders go (default: 'archive' beside --out)")
+    out_arg(sp)
+    sp.set_defaults(fn=cmd_archive)
 
     sp = sub.add_parser("summary", help="one row per paper claim tested, from the verdicts of every report under "
                                         "--out, with links to the reports")
