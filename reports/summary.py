@@ -6,7 +6,8 @@ the protocol's claim, profile, seeds and version, and links each row to its repo
     irlbench summary --out reports/results --write reports/README.md
 
 A protocol with a claim (``published.CLAIMS``) but no report with verdicts yet is listed as not run, so the page
-says what is missing as plainly as what holds.
+says what is missing as plainly as what holds. Archived results (``irlbench archive``: older protocol versions,
+beside ``out`` in ``archive/``) close the page, one line each with their verdicts counted, labelled as archived.
 """
 
 from __future__ import annotations
@@ -89,7 +90,30 @@ def summary_markdown(out: Path, dest: Path | None = None) -> str:
                          f"| {r.get('n_a', '-')} / {r.get('n_b', '-')} | {_num(r.get('p_value'))} | {r['verdict']} "
                          f"| [report]({report}) |")
         lines.append("")
+    lines += _archived(Path(out).parent / "archive", base)
     return "\n".join(lines)
+
+
+def _archived(archive: Path, base: Path) -> list[str]:
+    """One line per archive folder with verdicts: its title (README), its verdicts counted, a link."""
+    from collections import Counter
+
+    found = sorted(archive.glob(f"*/{VERDICTS}")) if archive.is_dir() else []
+    if not found:
+        return []
+    lines = ["## Archived results (older protocol versions: not the current protocols' numbers)", ""]
+    for path in found:
+        folder = path.parent
+        readme = folder / "README.md"
+        title = readme.read_text().splitlines()[0].lstrip("# ").strip() if readme.is_file() else folder.name
+        try:
+            counts = Counter(v.get("verdict", "?").split(" (")[0] for v in json.loads(path.read_text()))
+            said = ", ".join(f"{k}: {n}" for k, n in sorted(counts.items()))
+        except (OSError, ValueError, AttributeError) as e:
+            said = f"verdicts unreadable ({type(e).__name__})"
+        link = os.path.relpath(folder / "report.md", base)
+        lines.append(f"- [{title}]({link}): {said}")
+    return [*lines, ""]
 
 
 def write_summary(out: Path, dest: Path) -> Path:

@@ -55,3 +55,19 @@ def test_the_command(tmp_path, capsys):
     assert "graphirl > xirl" in capsys.readouterr().out
     assert main(["summary", "--out", str(tmp_path / "missing")]) == 2
     assert "no results folder at" in capsys.readouterr().err
+
+
+def test_archived_verdicts_close_the_page_labelled_and_counted(tmp_path):
+    out = tmp_path / "results"
+    _folder(out, "fig15", [ROW])
+    old = _folder(tmp_path / "archive-src", "fig14", [ROW, {**ROW, "verdict": "not testable (both at the floor)"},
+                                                      {**ROW, "verdict": "not testable (neither beats zero)"}])
+    target = tmp_path / "archive" / "fig14-v2-small"
+    old.rename(target.parent.mkdir(parents=True) or target)
+    (target / "README.md").write_text("# fig14, version 2, profile small (archived 2026-12-23)\n\nmore\n")
+    text = summary_markdown(out, tmp_path / "reports" / "README.md")
+    assert "## Archived results (older protocol versions" in text
+    assert ("- [fig14, version 2, profile small (archived 2026-12-23)](../archive/fig14-v2-small/report.md): "
+            "holds: 1, not testable: 2") in text
+    assert text.index("## fig15") < text.index("## Archived")
+    assert "## Archived" not in summary_markdown(tmp_path / "elsewhere" / "results")  # no archive beside it
