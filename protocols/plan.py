@@ -395,7 +395,9 @@ def _time_sac(b: Bench, device: str = "cpu") -> dict[str, float]:
         t0 = time.perf_counter()
         agent.learn(steps, reset_num_timesteps=False)
         step_s = (time.perf_counter() - t0) / steps
-        assert torch.get_num_threads() == torch_threads
+        if torch.get_num_threads() != torch_threads:  # a rate timed on another thread count would misprice runs
+            raise RuntimeError(f"SAC's loop changed torch's threads from {torch_threads} to "
+                               f"{torch.get_num_threads()} while it was timed; the rate is not kept")
     finally:
         env.close()
     return {"update_s": update_s, "step_s": step_s}
