@@ -28,8 +28,8 @@ class Exploration:
     """Median over episodes of the smallest ``info['distance']`` within the episode (nan: the task logs none)."""
 
     def line(self) -> str:
-        upper = 3.0 / self.episodes if self.success == 0 else float("nan")  # the rule of three: 95 % bound on 0/n
-        bound = f" (95% upper bound {upper:.4f})" if self.success == 0 else ""
+        # none in n: the rule of three gives the 95 % upper bound 3 / n
+        bound = f" (95% upper bound {3.0 / self.episodes:.4f})" if self.success == 0 else ""
         return (f"{self.spec}, {self.policy} actions, {self.episodes} episodes: success {self.success:.3f}{bound}, "
                 f"any env reward {self.rewarded:.3f}, closest distance to the goal (median) {self.closest_median:.3f}")
 
