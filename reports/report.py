@@ -427,6 +427,7 @@ def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration
     else:
         figures = curve_figure(curves, folder, profile, metric, reference=published, order=rec.tasks)
     results = list(iter_results(out, name, profile))
+    drawn = {f.stem for f in figures}  # the figures this report shows: any other drawing in the folder is stale
 
     lines = [f"# {rec.name} — profile `{profile}`", "",
              rec.description, "",
@@ -523,6 +524,7 @@ def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration
                 reward_curve_figure(episodes, folder, stem=stem, title=f"learned reward along episodes of {task}")
             elif not (folder / f"{stem}.png").exists():
                 continue  # no episodes record and no earlier drawing
+            drawn.add(stem)
             lines += [f"![reward curves, {task}]({stem}.png)", ""]
 
     timings = pd.DataFrame([{"method": r.spec["method"], **r.timings} for r in results])
@@ -552,7 +554,18 @@ def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration
     lines += ["", f"Versions: `{json.dumps(results[0].versions)}`", ""]
     path = folder / "report.md"
     path.write_text("\n".join(lines))
+    remove_stale_figures(folder, drawn)
     return path
+
+
+def remove_stale_figures(folder: Path, drawn: set[str]) -> list[Path]:
+    """Delete the PNG and PDF drawings in ``folder`` (its top level: the report's own) whose stem is not in
+    ``drawn``: a figure of a task, method layout or metric the protocol no longer has (an earlier version's) would
+    otherwise stay beside the report that no longer shows it. Returns what it removed."""
+    stale = sorted(f for f in folder.iterdir() if f.suffix in (".png", ".pdf") and f.stem not in drawn)
+    for f in stale:
+        f.unlink()
+    return stale
 
 
 def final_table_head(metric: str, profile: str, published: bool) -> list[str]:

@@ -73,6 +73,14 @@ def test_report_of_a_toy_protocol(tmp_path):
     assert set(frame.reused_from) == {"toy"} and set(frame.method) == {"env_reward", "graphirl"}
     for name in ("success_vs_steps.png", "success_vs_steps.pdf"):
         assert (path.parent / name).stat().st_size > 0
+    # A drawing the report no longer shows (an earlier version's task or metric) is removed when it is redrawn;
+    # the report's own figures and everything that is not a drawing stay.
+    for name in ("reward_curves_toy-gone.png", "reward_curves_toy-gone.pdf", "score_vs_steps.png", "notes.txt"):
+        (path.parent / name).write_bytes(b"old")
+    make_report(proto, "smoke", out)
+    left = {f.name for f in path.parent.iterdir() if f.is_file()}
+    assert {"success_vs_steps.png", "success_vs_steps.pdf", "reward_curves.png", "notes.txt"} <= left
+    assert not left & {"reward_curves_toy-gone.png", "reward_curves_toy-gone.pdf", "score_vs_steps.png"}
     # What each method is, from the protocol record: the preset's name and why.
     assert "- `env_reward`, `graphirl`: `paper` — the paper's settings" in text
     # The toy task logs its distance to the goal: the report shows it as a secondary measure.
