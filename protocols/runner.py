@@ -261,9 +261,16 @@ class _Mailbox:
 
     def __init__(self) -> None:
         self.latest: dict[Any, tuple[int, int]] = {}
+        self.placed: dict[Any, tuple[str, str]] = {}  # key -> (node IP, node id) of the worker that started it
 
     def report(self, key: Any, done: int, total: int) -> None:
         self.latest[key] = (done, total)
+
+    def place(self, key: Any, ip: str, node_id: str) -> None:
+        self.placed[key] = (ip, node_id)
+
+    def placement(self, key: Any) -> tuple[str, str] | None:
+        return self.placed.get(key)
 
     def drain(self) -> dict[Any, tuple[int, int]]:
         latest, self.latest = self.latest, {}
@@ -285,6 +292,7 @@ def _ray_worker(kind: str, item: Any, cache: str, token: str = "", inputs: dict[
         if mailbox is None:
             result = _worker(kind, item, where)
         else:
+            _best_effort(lambda: mailbox.place.remote(key, *_this_node()))()  # names the node if it is lost
             with reporting_steps(_best_effort(lambda done, total: mailbox.report.remote(key, done, total))):
                 result = _worker(kind, item, where)
         if kind == "run":
@@ -306,6 +314,13 @@ def _ray_worker(kind: str, item: Any, cache: str, token: str = "", inputs: dict[
     result = work(str(local))
     made = (transfer.artefacts(local) - before) | set(transfer.outputs_of(kind, item))
     return transfer.Done(result, {f: transfer.pack(local, f) for f in sorted(made) if transfer.is_complete(local, f)})
+
+
+def _this_node() -> tuple[str, str]:
+    """This Ray worker's node: its IP and id."""
+    import ray
+
+    return ray.util.get_node_ip_address(), ray.get_runtime_context().get_node_id()
 
 
 def _where_this_runs() -> dict[str, Any]:
@@ -444,13 +459,37 @@ class RayExecutor(Executor):
                     except ray.exceptions.RayTaskError as e:  # the worker's own error, wrapped
                         yield item, None, _describe(e)
                     except _lost_worker_errors() as e:
-                        yield item, None, _describe_lost(e, self.retries)
+                        yield item, None, _describe_lost(e, self.retries, self._lost_node(mailbox, (self._maps, i)))
                     except Exception as e:  # noqa: BLE001 - one failed run must not lose the others
                         yield item, None, _describe(e)
         finally:
             for ref in pending:  # interrupted: do not leave orphan work running
                 ray.cancel(ref, force=True)
             sent.clear()
+
+    NODE_DEATH_S = 30.0
+    """How long the driver waits for Ray to declare dead the node a crashed worker ran on (its health checks take
+    some seconds), before it calls the crash a worker's own (killed, out of memory)."""
+
+    def _lost_node(self, mailbox: Any, key: Any) -> tuple[str, str] | None:
+        """The node (IP, id) item ``key`` started on, if Ray has lost it: a worker's crash can come back before
+        Ray knows its node is gone, and then its error does not name the node. None where unknown or alive."""
+        if mailbox is None:
+            return None
+        ray = self._ray
+        try:
+            where = ray.get(mailbox.placement.remote(key), timeout=10)
+            deadline = time.monotonic() + self.NODE_DEATH_S
+            while where is not None:
+                node = next((n for n in ray.nodes() if n.get("NodeID") == where[1]), None)
+                if node is None or not node.get("Alive", True):
+                    return where
+                if time.monotonic() > deadline:
+                    return None
+                time.sleep(1.0)
+        except Exception:  # noqa: BLE001 - naming the node is best-effort: the failure is reported either way
+            return None
+        return None
 
     def close(self) -> None:
         if self._ray.is_initialized():
@@ -535,11 +574,12 @@ _RAY_NODE = re.compile(r"Node IP: ([^,\s]+), node ID: ([0-9a-f]+)")
 _LOST_NODE = re.compile(r"its node (\S+) \(id ([0-9a-f]+)\) was lost")
 
 
-def _describe_lost(e: BaseException, retries: int = 0) -> str:
-    """A task whose worker died (on every try): say so, on which node where Ray says, and that a rerun retries it
-    (the traceback is Ray's, not the run's)."""
+def _describe_lost(e: BaseException, retries: int = 0, lost_node: tuple[str, str] | None = None) -> str:
+    """A task whose worker died (on every try): say so, on which node where Ray says (or ``lost_node``, the node
+    (IP, id) it started on where Ray has lost it), and that a rerun retries it (the traceback is Ray's, not the
+    run's)."""
     name = type(e).__name__
-    node = _RAY_NODE.search(str(e))
+    node = _RAY_NODE.search(str(e)) or (("", *lost_node) if lost_node else None)
     cause = ("out of memory" if name == "OutOfMemoryError"
              else f"its node {node[1]} (id {node[2][:12]}) was lost" if node
              else "its node was lost" if name == "NodeDiedError" else "killed, out of memory, or its node lost")

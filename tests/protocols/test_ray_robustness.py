@@ -382,3 +382,46 @@ def test_the_worker_device_follows_its_gpu_share(monkeypatch):
     assert env == {"XLA_PYTHON_CLIENT_MEM_FRACTION": "0.23"}
     device.prepare_jax("cpu", 0.0)
     assert env["JAX_PLATFORMS"] == "cpu"
+
+
+class _FakeRay:
+    """What ``RayExecutor._lost_node`` asks Ray: the mailbox's answer and the cluster's nodes, which die after
+    ``dies_after`` calls of ``nodes()`` (Ray's health checks notice a lost node some seconds after its worker)."""
+
+    def __init__(self, placement, dies_after: int | None):
+        self.placement, self.dies_after, self.calls = placement, dies_after, 0
+
+    def get(self, answer, timeout=None):
+        return answer
+
+    def nodes(self):
+        self.calls += 1
+        alive = self.dies_after is None or self.calls <= self.dies_after
+        return [{"NodeID": "ab" * 28, "Alive": alive, "NodeManagerAddress": "10.0.0.7"}]
+
+
+class _FakeMailbox:
+    def __init__(self, placed):
+        self.placement = type("Method", (), {"remote": staticmethod(lambda key: placed.get(key))})
+
+
+def test_a_crashed_worker_whose_node_dies_after_its_error_is_still_named_with_its_node(monkeypatch):
+    from irlbench.protocols import runner
+
+    monkeypatch.setattr(runner.time, "sleep", lambda s: None)
+    executor = object.__new__(RayExecutor)
+    where = ("10.0.0.7", "ab" * 28)
+    mailbox = _FakeMailbox({(1, 0): where})
+    executor._ray = _FakeRay(where, dies_after=2)  # the crash came back before Ray declared the node dead
+    assert executor._lost_node(mailbox, (1, 0)) == where
+    crash = RuntimeError("The worker died unexpectedly")  # no "Node IP ..., node ID ..." in Ray's message
+    text = runner._describe_lost(crash, 0, where)
+    assert f"its node 10.0.0.7 (id {'ab' * 6}) was lost" in text
+    assert runner.lost_nodes([("run: x seed 0", text)]) == {f"10.0.0.7 (id {'ab' * 6})": ["run: x seed 0"]}
+    # A node that stays alive: the worker's own crash (killed, out of memory), no node named; nor where the
+    # mailbox never heard from the item.
+    monkeypatch.setattr(RayExecutor, "NODE_DEATH_S", 0.0)
+    executor._ray = _FakeRay(where, dies_after=None)
+    assert executor._lost_node(mailbox, (1, 0)) is None
+    assert executor._lost_node(mailbox, (1, 5)) is None and executor._lost_node(None, (1, 0)) is None
+    assert "killed, out of memory, or its node lost" in runner._describe_lost(crash, 0, None)
