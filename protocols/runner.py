@@ -200,8 +200,10 @@ class SerialExecutor(Executor):
                 yield item, result, None
 
 
-def _best_effort(fn: Callable[..., None], what: str = "this run") -> Callable[..., None]:
-    """``fn``, except that its first failure is a warning and turns it off (progress must not fail a run)."""
+def _best_effort(fn: Callable[..., None], what: str = "this run",
+                 lost: str = "a progress report failed, no more live progress for") -> Callable[..., None]:
+    """``fn``, except that its first failure is a warning (``lost``, then ``what``) and turns it off (progress
+    must not fail a run)."""
     failed = []
 
     def call(*args: Any) -> None:
@@ -211,7 +213,7 @@ def _best_effort(fn: Callable[..., None], what: str = "this run") -> Callable[..
             fn(*args)
         except Exception as e:  # noqa: BLE001 - best-effort: anything it raises
             failed.append(e)
-            warnings.warn(f"a progress report failed, no more live progress for {what}: {type(e).__name__}: {e}",
+            warnings.warn(f"{lost} {what}: {type(e).__name__}: {e}",
                           RuntimeWarning, stacklevel=2)
 
     return call
@@ -292,7 +294,8 @@ def _ray_worker(kind: str, item: Any, cache: str, token: str = "", inputs: dict[
         if mailbox is None:
             result = _worker(kind, item, where)
         else:
-            _best_effort(lambda: mailbox.place.remote(key, *_this_node()))()  # names the node if it is lost
+            _best_effort(lambda: mailbox.place.remote(key, *_this_node()),  # names the node if it is lost
+                         lost="could not tell the driver which node runs it, so a lost node goes unnamed for")()
             with reporting_steps(_best_effort(lambda done, total: mailbox.report.remote(key, done, total))):
                 result = _worker(kind, item, where)
         if kind == "run":
@@ -459,7 +462,7 @@ class RayExecutor(Executor):
                     except ray.exceptions.RayTaskError as e:  # the worker's own error, wrapped
                         yield item, None, _describe(e)
                     except _lost_worker_errors() as e:
-                        yield item, None, _describe_lost(e, self.retries, self._lost_node(mailbox, (self._maps, i)))
+                        yield item, None, self._describe_lost_worker(e, mailbox, (self._maps, i))
                     except Exception as e:  # noqa: BLE001 - one failed run must not lose the others
                         yield item, None, _describe(e)
         finally:
@@ -470,6 +473,13 @@ class RayExecutor(Executor):
     NODE_DEATH_S = 30.0
     """How long the driver waits for Ray to declare dead the node a crashed worker ran on (its health checks take
     some seconds), before it calls the crash a worker's own (killed, out of memory)."""
+
+    def _describe_lost_worker(self, e: BaseException, mailbox: Any, key: Any) -> str:
+        """``_describe_lost`` of item ``key``'s dead worker; asks Ray whether its node is lost (``_lost_node``, up
+        to ``NODE_DEATH_S``) only where the error does not say already: it names the node, or it is Ray's own
+        out-of-memory kill on a live one."""
+        said = _RAY_NODE.search(str(e)) or type(e).__name__ == "OutOfMemoryError"
+        return _describe_lost(e, self.retries, None if said else self._lost_node(mailbox, key))
 
     def _lost_node(self, mailbox: Any, key: Any) -> tuple[str, str] | None:
         """The node (IP, id) item ``key`` started on, if Ray has lost it: a worker's crash can come back before

@@ -425,3 +425,19 @@ def test_a_crashed_worker_whose_node_dies_after_its_error_is_still_named_with_it
     assert executor._lost_node(mailbox, (1, 0)) is None
     assert executor._lost_node(mailbox, (1, 5)) is None and executor._lost_node(None, (1, 0)) is None
     assert "killed, out of memory, or its node lost" in runner._describe_lost(crash, 0, None)
+
+
+def test_a_dead_workers_error_that_names_its_node_or_an_oom_kill_is_reported_without_waiting_on_ray(monkeypatch):
+    asked = []
+    lost = ("10.0.0.9", "cd" * 28)
+    monkeypatch.setattr(RayExecutor, "_lost_node", lambda self, mailbox, key: asked.append(key) or lost)
+    executor = object.__new__(RayExecutor)
+    executor.retries = 0
+    named = RuntimeError(f"The worker died. Node IP: 10.0.0.7, node ID: {'ab' * 28}")
+    assert f"its node 10.0.0.7 (id {'ab' * 6}) was lost" in executor._describe_lost_worker(named, object(), (1, 0))
+    oom = type("OutOfMemoryError", (RuntimeError,), {})("Task was killed due to the node running low on memory")
+    assert "out of memory" in executor._describe_lost_worker(oom, object(), (1, 1))
+    assert asked == []  # neither waited up to NODE_DEATH_S for Ray to declare a node dead
+    bare = RuntimeError("The worker died unexpectedly")
+    assert f"its node 10.0.0.9 (id {'cd' * 6}) was lost" in executor._describe_lost_worker(bare, object(), (1, 2))
+    assert asked == [(1, 2)]
