@@ -14,6 +14,9 @@ each with the reference speed (``speed.reference_speed``) measured beside it, so
 and ``estimate`` can scale the hours to the environment notes' machine (``speed.read_calibration``).
 
 ``estimate(plan, rates, workers)`` is count x rate, summed; its ``assumptions`` say what the model leaves out.
+``so_far(estimate, out)`` counts what ``out`` holds already (demo sets and models in its cache, run records of
+this protocol or reusable from another's), the measured over planned seconds of the done fits and runs, and what
+is left, as planned and at those ratios.
 """
 
 from __future__ import annotations
@@ -41,8 +44,11 @@ NOT_ARITHMETIC = ("iterations", "log_every")
 """Config fields that set how long a fit runs or how often it logs, not what one iteration computes."""
 
 ASSUMPTIONS = (
-    "from scratch: nothing is cached yet (a resumed protocol, or one whose fits and demos another protocol "
-    "made, costs less)",
+    "the table and totals: from scratch, nothing cached yet; 'done under' counts what --out already holds (demo "
+    "sets and models in its cache, run records here or another protocol's with the same work) and 'left' prices "
+    "the rest, as planned and scaled by the stage's measured/planned ratio of the done items that recorded "
+    "their time (the ratio holds whatever the plan's model misses: fixed costs, two workers sharing the memory "
+    "bus, the machine's speed that day)",
     "one core per Ray worker (workers = cores), as the runner schedules num_cpus=1; rates timed on one thread",
     "stages in the runner's order, each waiting for the one before: demos, then fits, then RL runs; no overlap "
     "between stages; within a stage, items go longest first to the least loaded worker",
@@ -580,6 +586,10 @@ class Estimate:
     gpu_fit_hours: float = 0.0
     gpu_run_hours: float = 0.0
     assumptions: tuple[str, ...] = ASSUMPTIONS
+    items: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Core-seconds of each item by stage: ``demos`` (recipe), ``fits`` (fit key), ``runs`` (run id)."""
+    so_far: SoFar | None = None
+    """What of the plan is already done under ``--out``, and how long it took against its price (``so_far``)."""
 
     @property
     def notes_wall_s(self) -> float:
@@ -598,6 +608,7 @@ class Estimate:
                 "gpu_hours": (self.gpu_fit_hours + self.gpu_run_hours) or None, "gpu_fit_hours": self.gpu_fit_hours,
                 "gpu_run_hours": self.gpu_run_hours, "gpu": self.gpu, "rates": self.rates,
                 "assumptions": list(self.assumptions),
+                "so_far": self.so_far.to_json() if self.so_far else None,
                 "calibration": {k: self.calibration[k] for k in ("notes_reference_speed", "host", "date")
                                 if k in self.calibration} if self.calibration else None}
 
@@ -623,20 +634,20 @@ def estimate(p: Plan, pricing: Pricing, rates: dict[str, dict], workers: int,
         return float(rates[key]["speed_ref"]) / notes_speed if notes_speed else 0.0
 
     cells = {cell: Cost() for cell in p.cells}
-    stage_items: dict[str, list[float]] = {"demos": [], "fits": [], "runs": []}
+    items: dict[str, dict[str, float]] = {"demos": {}, "fits": {}, "runs": {}}
     for recipe, req in p.demo_requests.items():
         key = pricing.demo_rates[recipe]
         s = req.n * rates[key]["episode_s"]
         c = cells[p.demo_cell[recipe]]
         c.demos += s
         c.notes += s * to_notes(key)
-        stage_items["demos"].append(s)
+        items["demos"][recipe] = s
     for fit_key, key in pricing.fit_rates.items():
         s = fit_iterations(p.fits[fit_key]) * rates[key]["fit_iter_s"]
         c = cells[p.fit_cell[fit_key]]
         c.fits += s
         c.notes += s * to_notes(key)
-        stage_items["fits"].append(s)
+        items["fits"][fit_key] = s
     for r, sac, fit, render in pricing.run_rates:
         c = cells[(r.task, r.method)]
         step = rates[sac]["step_s"] + (rates[render]["render_s"] if render else 0.0) + (
@@ -651,12 +662,121 @@ def estimate(p: Plan, pricing: Pricing, rates: dict[str, dict], workers: int,
             rates[render]["render_s"] * to_notes(render) if render else 0.0) + (
             rates[fit]["reward_s"] * to_notes(fit) if fit else 0.0)) + sac_updates(r.rl) * rates[sac]["update_s"] * \
             to_notes(sac)
-        stage_items["runs"].append(rl_s + eval_s)
+        items["runs"][r.run_id] = rl_s + eval_s
     total = Cost()
     for c in cells.values():
         total.add(c)
-    stage_wall = {k: makespan(v, workers) for k, v in stage_items.items()}
-    return Estimate(p, cells, total, workers, sum(stage_wall.values()), stage_wall, rates, calibration)
+    stage_wall = {k: makespan(v.values(), workers) for k, v in items.items()}
+    return Estimate(p, cells, total, workers, sum(stage_wall.values()), stage_wall, rates, calibration, items=items)
+
+
+# --- what is done already, and how long it took against its price --------------------------------------------
+
+
+@dataclass
+class StageSoFar:
+    """One stage of a plan under ``--out``: items done, and the measured seconds of those that recorded theirs."""
+
+    total: int
+    done: int = 0
+    measured: int = 0
+    measured_s: float = 0.0
+    """Seconds the measured done items recorded (fits: ``fit_s``; runs: RL and evaluation)."""
+    priced_s: float = 0.0
+    """This plan's price of the same items."""
+    speeds: list[float] = field(default_factory=list)
+    """The reference speed each measured item recorded while it ran."""
+    left_s: list[float] = field(default_factory=list)
+    """The price of each item not done yet."""
+
+    @property
+    def ratio(self) -> float | None:
+        """Measured over priced seconds of the measured items (None: nothing measured yet)."""
+        return self.measured_s / self.priced_s if self.measured and self.priced_s > 0 else None
+
+
+@dataclass
+class SoFar:
+    """``so_far``: per stage (demos, fits, runs) what is done under ``out``, and what is left at the plan's
+    prices and at the prices scaled by each stage's measured ratio (1 where nothing of it was measured)."""
+
+    out: str
+    stages: dict[str, StageSoFar]
+    reusable: int
+    """Runs not yet in this protocol's folder that another protocol's results hold (copied, not trained)."""
+    workers: int
+
+    def left(self, scaled: bool) -> tuple[float, float]:
+        """Core-seconds and wall seconds (on ``workers``, stage after stage) of what is left."""
+        core = wall = 0.0
+        for st in self.stages.values():
+            k = (st.ratio or 1.0) if scaled else 1.0
+            core += k * sum(st.left_s)
+            wall += k * makespan(st.left_s, self.workers)
+        return core, wall
+
+    def to_json(self) -> dict:
+        stages = {name: {"total": st.total, "done": st.done, "measured": st.measured, "ratio": st.ratio,
+                         "median_speed_ref": float(np.median(st.speeds)) if st.speeds else None,
+                         "left_core_hours": sum(st.left_s) / 3600} for name, st in self.stages.items()}
+        (core, wall), (core_k, wall_k) = self.left(False), self.left(True)
+        return {"out": self.out, "stages": stages, "reusable_runs": self.reusable,
+                "left_core_hours": core / 3600, "left_wall_hours": wall / 3600,
+                "left_core_hours_scaled": core_k / 3600, "left_wall_hours_scaled": wall_k / 3600}
+
+
+def _read_json(path: Path) -> dict | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def so_far(e: Estimate, out: Path) -> SoFar:
+    """What of ``e``'s plan ``out`` holds already: demo sets and models in ``out/cache``, run records in the
+    protocol's folder (or reusable from another protocol's), each with the seconds it recorded against its
+    price here. Unreadable files count as not done (the runner redoes or reports them)."""
+    from irlbench.methods.fitting import model_folder
+    from irlbench.protocols.records import results_folder
+    from irlbench.protocols.runner import find_shared_results
+
+    p, cache = e.plan, Path(out) / "cache"
+    stages = {name: StageSoFar(total=len(e.items.get(name, {}))) for name in ("demos", "fits", "runs")}
+
+    def tally(st: StageSoFar, price: float, done: bool, seconds: Any = None, speed: Any = None) -> None:
+        if not done:
+            st.left_s.append(price)
+            return
+        st.done += 1
+        if isinstance(seconds, (int, float)) and seconds > 0:
+            st.measured += 1
+            st.measured_s += float(seconds)
+            st.priced_s += price
+            if isinstance(speed, (int, float)) and speed > 0:
+                st.speeds.append(float(speed))
+
+    for recipe, price in e.items.get("demos", {}).items():
+        tally(stages["demos"], price, (cache / "demos" / recipe / "manifest.json").exists())
+    for key, price in e.items.get("fits", {}).items():
+        folder = model_folder(p.fits[key], cache)
+        model, fit = _read_json(folder / "model.json"), _read_json(folder / "fit.json") or {}
+        meta = (model or {}).get("meta") or {}
+        tally(stages["fits"], price, model is not None, fit.get("fit_s"), meta.get("fit_speed_ref"))
+    folder = results_folder(out, p.protocol, p.profile)
+    runs = {r.run_id: r for r in p.runs}
+    here = {rid: _read_json(folder / "runs" / f"{rid}.json") for rid in runs}
+    shared = find_shared_results(Path(out), [r for rid, r in runs.items() if here[rid] is None], exclude=folder)
+    reusable = 0
+    for rid, price in e.items.get("runs", {}).items():
+        record = here[rid]
+        if record is None and runs[rid].work_id in shared:
+            record = _read_json(shared[runs[rid].work_id])
+            reusable += record is not None
+        timings = (record or {}).get("timings") or {}
+        seconds = (timings.get("rl_s") or 0.0) + (timings.get("eval_s") or 0.0) if timings else None
+        tally(stages["runs"], price, record is not None, seconds, timings.get("speed_ref"))
+    return SoFar(str(out), stages, reusable, e.workers)
 
 
 GPU_PREFIX = "gpu:"
@@ -715,6 +835,7 @@ def plan_protocol(proto: Protocol, profile: str, out: Path, workers: int | None 
     rates, measured = load_or_measure(pricing, speeds_path(out), remeasure, progress)
     est = estimate(p, pricing, rates, workers or os.cpu_count() or 1, cal)
     est.measured = measured
+    est.so_far = so_far(est, Path(out))
     from irlbench.protocols.device import DEFAULT_GPUS_PER_FIT, DEFAULT_GPUS_PER_RUN
 
     stored = read_speeds(speeds_path(out))
@@ -773,6 +894,8 @@ def format_estimate(e: Estimate) -> str:
     else:
         lines.append("on the environment notes' machine: no speed calibration found (irlbench speed --write)")
     lines.append(f"GPU-hours: {e.gpu}")
+    if e.so_far and any(st.done for st in e.so_far.stages.values()):
+        lines += ["", *format_so_far(e.so_far, e.rates)]
     speeds = sorted({round(float(r["speed_ref"])) for r in e.rates.values()})
     lines += ["", f"rates ({'measured now' if e.measured else 'from the speeds file'}"
               f"{f', {e.measured} benchmark(s) run' if e.measured else ''}; one thread, reference speed "
@@ -783,6 +906,28 @@ def format_estimate(e: Estimate) -> str:
         lines.append(f"  {r['about']}: {values}")
     lines += ["", "assumptions:", *(f"  - {a}" for a in e.assumptions)]
     return "\n".join(lines)
+
+
+def format_so_far(f: SoFar, rates: dict[str, dict]) -> list[str]:
+    """What is done under ``--out``, the measured-over-planned ratio of each stage, and what is left."""
+    done = ", ".join(f"{st.done} of {st.total} {name if name != 'demos' else 'demo sets'}"
+                     for name, st in f.stages.items() if st.total)
+    reused = f" ({f.reusable} run(s) another protocol's, copied when it runs)" if f.reusable else ""
+    lines = [f"done under {f.out}: {done}{reused}"]
+    timed = sorted({round(float(r["speed_ref"])) for r in rates.values()})
+    for name, st in f.stages.items():
+        if st.ratio is None:
+            continue
+        speed = f", median reference speed {np.median(st.speeds):.0f} while they ran" if st.speeds else ""
+        lines.append(f"  {name}: took {st.ratio:.2f}x this plan's estimate ({st.measured} measured{speed}; rates "
+                     f"timed at {', '.join(map(str, timed))})")
+    (core, wall), (core_k, wall_k) = f.left(False), f.left(True)
+    if not any(st.left_s for st in f.stages.values()):
+        return [*lines, "left: nothing, every item is done"]
+    lines.append(f"left: {_hours(core)} core-hours, {_hours(wall)} wall hours on {f.workers} worker(s) as planned; "
+                 f"{_hours(core_k)} core-hours, {_hours(wall_k)} wall hours at each stage's measured ratio "
+                 "(1 where none was measured)")
+    return lines
 
 
 def _seconds(s: float) -> str:
@@ -802,6 +947,7 @@ def progress_printer(stream: Any) -> Callable[[int, int, str], None]:
     return report
 
 
-__all__ = ["ASSUMPTIONS", "Bench", "Cost", "Counts", "Estimate", "Plan", "Pricing", "estimate", "evaluations",
-           "format_estimate", "load_or_measure", "makespan", "measure", "needed_benches", "plan", "plan_protocol",
-           "progress_printer", "read_speeds", "sac_updates", "speeds_path", "write_speeds"]
+__all__ = ["ASSUMPTIONS", "Bench", "Cost", "Counts", "Estimate", "Plan", "Pricing", "SoFar", "StageSoFar", "estimate",
+           "evaluations", "format_estimate", "format_so_far", "load_or_measure", "makespan", "measure",
+           "needed_benches", "plan", "plan_protocol", "progress_printer", "read_speeds", "sac_updates", "so_far",
+           "speeds_path", "write_speeds"]

@@ -108,6 +108,42 @@ def test_cost_is_count_times_rate(toy):
     assert doc["core_hours"] == pytest.approx(e.total.total / 3600) and doc["gpu_hours"] is None
 
 
+def test_the_plan_counts_what_out_holds_and_prices_the_rest_at_the_measured_ratio(toy, tmp_path):
+    proto = load_protocol(toy)
+    out = tmp_path / "out"
+    summary = run_protocol(proto, "smoke", out, SerialExecutor(), seeds=[0], measure=())  # half the grid
+    assert summary.finished == 2 and not summary.failures
+    p = P.plan(proto, "smoke")
+    pricing = P.needed_benches(p)
+    e = P.estimate(p, pricing, _rates(pricing), workers=1)
+    f = P.so_far(e, out)
+    demos, fits, runs = (f.stages[k] for k in ("demos", "fits", "runs"))
+    assert (demos.done, demos.total, fits.done, fits.total, runs.done, runs.total) == (1, 1, 1, 2, 2, 4)
+    records = [RunResult.load(r) for r in sorted(summary.folder.glob("runs/*.json"))]
+    measured = sum(r.timings["rl_s"] + r.timings["eval_s"] for r in records)
+    priced = sum(e.items["runs"][r.run_id] for r in records)
+    assert runs.ratio == pytest.approx(measured / priced) and fits.ratio == pytest.approx(fits.measured_s / 10.0)
+    assert sorted(runs.left_s) == sorted(e.items["runs"][r.run_id] for r in p.runs if r.fit_seed == 1)
+    core, wall = f.left(scaled=False)
+    core_k, _ = f.left(scaled=True)
+    assert core == wall == pytest.approx(sum(runs.left_s) + 10.0)  # one worker: the other seed's fit and 2 runs
+    assert core_k == pytest.approx(runs.ratio * sum(runs.left_s) + fits.ratio * 10.0)
+    text = "\n".join(P.format_so_far(f, e.rates))
+    assert "1 of 1 demo sets, 1 of 2 fits, 2 of 4 runs" in text and f"runs: took {runs.ratio:.2f}x" in text
+    # A corrupt record is not done (the runner redoes it); another protocol's same runs can be copied.
+    (summary.folder / "runs" / f"{records[0].run_id}.json").write_text("{")
+    assert P.so_far(e, out).stages["runs"].done == 1
+    twin = P.plan(load_protocol(_write(tmp_path / "twin.toml", TOY.replace('"toyplan"', '"toytwin"'))), "smoke")
+    t = P.so_far(P.estimate(twin, P.needed_benches(twin), _rates(P.needed_benches(twin)), workers=1), out)
+    assert (t.stages["runs"].done, t.reusable) == (1, 1)
+    assert "left: nothing" not in text and "1 run(s) another protocol's" in "\n".join(P.format_so_far(t, e.rates))
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
+
+
 def test_gpu_hours_come_from_rates_timed_on_a_gpu(toy, tmp_path):
     p = P.plan(load_protocol(toy), "smoke")
     pricing = P.needed_benches(p)
