@@ -228,7 +228,8 @@ def versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
 
     out = {"python": platform.python_version(), "run_code": str(RUN_CODE_VERSION), "sbx_numerics": str(SBX_NUMERICS)}
-    for pkg in ("irlbench", "torch", "stable-baselines3", "sbx-rl", "jax", "gymnasium", "mujoco", "numpy", "ray"):
+    for pkg in ("irlbench", "torch", "stable-baselines3", "sbx-rl", "jax", "gymnasium", "mujoco", "pymunk", "numpy",
+                "ray"):
         try:
             out[pkg] = version(pkg)
         except PackageNotFoundError:

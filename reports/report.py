@@ -551,11 +551,24 @@ def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration
         lines.append("- none")
     if profile != "paper":
         lines.append(f"- {budgets_line(rec)}")
-    lines += ["", f"Versions: `{json.dumps(results[0].versions)}`", ""]
+    lines += ["", *versions_markdown(results), ""]
     path = folder / "report.md"
     path.write_text("\n".join(lines))
     remove_stale_figures(folder, drawn)
     return path
+
+
+def versions_markdown(results: Sequence[Any]) -> list[str]:
+    """The package versions the runs were made with: one line where they agree; else what they share, then each
+    set of differing versions with its number of runs (a reused run counts with the versions it was made with)."""
+    groups = Counter(json.dumps(r.versions, sort_keys=True) for r in results)
+    if len(groups) == 1:
+        return [f"Versions (all {len(results)} runs): `{json.dumps(results[0].versions)}`"]
+    sets = [(json.loads(k), n) for k, n in groups.most_common()]
+    shared = {k: v for k, v in sets[0][0].items() if all(s.get(k) == v for s, _ in sets)}
+    return [f"Versions differ between the runs (their numbers may depend on them): shared `{json.dumps(shared)}`; "
+            "then per set of runs:",
+            *(f"- {n} run(s): `{json.dumps({k: v for k, v in vs.items() if k not in shared})}`" for vs, n in sets)]
 
 
 def remove_stale_figures(folder: Path, drawn: set[str]) -> list[Path]:

@@ -282,3 +282,17 @@ def test_the_aggregate_pools_every_cell_of_a_method_with_a_stratified_interval()
     assert lo == hi == 0.5  # within-cell resampling of constant cells: the pooled IQM cannot move
     few = aggregate_markdown(finals.iloc[[0, 1, 5]], "success", "small", ["g"])
     assert "IQM needs >= 5 runs (n = 3 over 2 groups)" in "\n".join(few)
+
+
+def test_the_report_names_every_set_of_package_versions_its_runs_were_made_with():
+    from types import SimpleNamespace
+
+    from irlbench.reports.report import versions_markdown
+
+    old = {"torch": "2.13.0", "mujoco": "4.1.0"}
+    new = {"torch": "2.13.0", "mujoco": "4.2.0", "pymunk": "7.4.0"}
+    runs = [SimpleNamespace(versions=v) for v in (new, new, old)]
+    assert versions_markdown(runs[:2]) == [f"Versions (all 2 runs): `{json.dumps(new)}`"]
+    lines = versions_markdown(runs)
+    assert "differ" in lines[0] and '`{"torch": "2.13.0"}`' in lines[0]
+    assert lines[1:] == ['- 2 run(s): `{"mujoco": "4.2.0", "pymunk": "7.4.0"}`', '- 1 run(s): `{"mujoco": "4.1.0"}`']
