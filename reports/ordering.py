@@ -8,9 +8,10 @@ equality, and the row's p says how weak. With 5 seeds per method the smallest at
 1/252, so α = 0.05 needs a clear separation of the seeds.
 
 A comparison is *not testable* when its runs cannot tell the methods apart at this budget: when both means
-lie below ``FLOOR`` (success or score in [0, 1]), or, where the zero-action policy's runs on the task are given
-(``chance``), when neither method beats them (one-sided test, p < α). Such a row says so rather than "holds"
-or "differs".
+lie below ``FLOOR`` (success or score in [0, 1]); when it has too few seeds for its test ever to reach p < α
+(``smallest_p``: with 1 seed against 1, or 3 against 3, no outcome is significant: a grid run seed by seed
+says so until its seeds are in); or, where the zero-action policy's runs on the task are given (``chance``),
+when neither method beats them (one-sided test, p < α). Such a row says so rather than "holds" or "differs".
 
 A *trend* (``check_trend``) compares one method's final metric at the most and the fewest demos of a task:
 ``degrades`` holds when the most beat the fewest (one-sided test), ``flat`` when no two-sided test separates
@@ -18,6 +19,8 @@ them; not testable when the method beats chance at neither count.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pandas as pd
@@ -28,6 +31,17 @@ FLOOR = 0.05
 AT_FLOOR = f"both at the floor (< {FLOOR:g}): not testable"
 AT_CHANCE = "not testable: neither beats the zero-action policy at this budget"
 RELATIONS = (">", ">=", "~")
+
+
+def smallest_p(m: int, n: int, two_sided: bool = False) -> float:
+    """The smallest p a Mann–Whitney U test of ``m`` seeds against ``n`` can give (complete separation, no
+    ties): 1 / C(m + n, m) one-sided, twice that two-sided."""
+    return min(1.0, (2 if two_sided else 1) / math.comb(m + n, m)) if m and n else 1.0
+
+
+def too_few_seeds(m: int, n: int, two_sided: bool = False) -> str:
+    return (f"not testable: too few seeds (n = {m} / {n}: its test cannot go below p = "
+            f"{smallest_p(m, n, two_sided):.3f})")
 
 
 def _p_greater(x: np.ndarray, y: np.ndarray) -> float:
@@ -54,9 +68,12 @@ def beats_chance(x: np.ndarray, chance: np.ndarray | None) -> bool:
     return bool(x.mean() > chance.mean() and _p_greater(x, chance) < ALPHA)
 
 
-def _untestable(xa: np.ndarray, xb: np.ndarray, chance: np.ndarray | None, floor: float) -> str | None:
+def _untestable(xa: np.ndarray, xb: np.ndarray, chance: np.ndarray | None, floor: float,
+                two_sided: bool = False) -> str | None:
     if max(xa.mean(), xb.mean()) < floor:
         return AT_FLOOR
+    if smallest_p(len(xa), len(xb), two_sided) >= ALPHA:
+        return too_few_seeds(len(xa), len(xb), two_sided)
     if chance is not None and len(chance) and not (beats_chance(xa, chance) or beats_chance(xb, chance)):
         return AT_CHANCE
     return None
@@ -97,7 +114,7 @@ def check_ordering(finals: pd.DataFrame, metric: str, ordering, floor: float = F
                 p = _p_two_sided(xa, xb)
                 row.update(p_value=p, verdict="differs" if p < ALPHA else "holds within noise")
             if len(xa) and len(xb):
-                row["verdict"] = _untestable(xa, xb, chance.get(task), floor) or row["verdict"]
+                row["verdict"] = _untestable(xa, xb, chance.get(task), floor, rel == "~") or row["verdict"]
             rows.append(row)
     return pd.DataFrame(rows)
 
@@ -132,7 +149,7 @@ def check_trend(finals: pd.DataFrame, metric: str, trends, chance: dict[str, np.
             else:
                 p = _p_two_sided(xa, xb)
                 verdict = "does not hold" if p < ALPHA else "holds within noise"
-            row.update(p_value=p, verdict=_untestable(xa, xb, chance.get(task), floor) or verdict)
+            row.update(p_value=p, verdict=_untestable(xa, xb, chance.get(task), floor, kind == "flat") or verdict)
             rows.append(row)
     return pd.DataFrame(rows)
 

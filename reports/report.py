@@ -456,9 +456,11 @@ def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration
         verdicts.append(table)
         lines += ["", "## The paper's ordering of methods", "",
                   f"Final {metric} per method (profile `{profile}`, n = seeds); Mann–Whitney U over seeds, one-sided "
-                  "for `>` and `>=`, two-sided for `~` (comparable). A comparison is *not testable* where neither "
-                  "method beats the zero-action policy on the task (one-sided test against its runs, below): this "
-                  "budget has not taken either off the chance level (see `reports/ordering.py` for the verdicts).",
+                  "for `>` and `>=`, two-sided for `~` (comparable). A comparison is *not testable* where both are at "
+                  "the floor, where it has too few seeds for its test ever to reach p < 0.05 (a grid still running "
+                  "seed by seed), or where neither method beats the zero-action policy on the task (one-sided test "
+                  "against its runs, below): this budget has not taken either off the chance level (see "
+                  "`reports/ordering.py` for the verdicts).",
                   "", *ordering_markdown(table, metric)]
         if (table.verdict == "differs").any():
             lines += ["", "Where ours differs from the paper, the deviations listed at the end of this report "
@@ -481,7 +483,8 @@ def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration
         lines += ["", "## The paper's trend over demo counts", "",
                   f"Final {metric} of one method at the most demos against the fewest (profile `{profile}`, n = "
                   "seeds); `degrades`: one-sided Mann–Whitney U (the most above the fewest), `flat`: two-sided (no "
-                  "difference). Not testable where the method beats the zero-action policy at neither count.", "",
+                  "difference). Not testable where the method beats the zero-action policy at neither count, or where "
+                  "too few seeds are in for the test ever to reach p < 0.05.", "",
                   *trend_markdown(table, metric)]
     if verdicts:
         pd.concat(verdicts, ignore_index=True).assign(protocol=rec.name, profile=profile).to_json(

@@ -58,8 +58,9 @@ def summary_markdown(out: Path, dest: Path | None = None) -> str:
              f"wrote under `{out}`. One row per claim and task: our means (a vs b: the two methods, or one method at "
              "the most vs the fewest demos), the protocol version the runs are of, the seeds per mean, the test's p "
              "(Mann–Whitney U over seeds; "
-             "`reports/ordering.py`), and the verdict. *Not testable* rows name why (both at the floor, or "
-             "neither above the zero-action policy at this budget): they neither support nor contradict the "
+             "`reports/ordering.py`), and the verdict. *Not testable* rows name why (both at the floor, too few "
+             "seeds in yet for the test to reach p < 0.05, or neither above the zero-action policy at this "
+             "budget): they neither support nor contradict the "
              "paper. Every number is at the profile named, far below the paper's budgets; each report lists its "
              "deviations from the paper's protocol.", ""]
     by_protocol: dict[str, list[dict]] = {}

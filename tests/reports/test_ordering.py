@@ -57,7 +57,7 @@ def test_pairs_at_the_floor_are_not_testable():
 
 
 def test_missing_method_and_bad_relation():
-    finals = _finals({"env_reward": [0.5, 0.6], "graphirl": [0.4, 0.5]})
+    finals = _finals({"env_reward": [0.5, 0.6, 0.55, 0.65], "graphirl": [0.4, 0.5, 0.45, 0.42]})
     t = check_ordering(finals, "success", ORDERINGS["fig15"]).set_index("claim")
     assert t.loc["graphirl > xirl", "verdict"] == "not measured"
     assert "holds" in t.loc["env_reward >= graphirl", "verdict"]
@@ -122,3 +122,22 @@ def test_trends_over_demo_counts():
     assert any("256" in line for line in trend_markdown(check_trend(finals, "success", TRENDS["fig14"]), "success"))
     with pytest.raises(ValueError, match="trend must be one of"):
         check_trend(finals, "success", [("xirl", "xarm", "improves")])
+
+
+def test_a_comparison_whose_seeds_cannot_reach_significance_says_too_few_seeds():
+    from irlbench.reports.ordering import smallest_p
+
+    assert smallest_p(1, 1) == 0.5 and smallest_p(3, 3) == pytest.approx(0.05) and smallest_p(5, 5) == 1 / 252
+    assert smallest_p(4, 4, two_sided=True) == pytest.approx(2 / 70)
+    one = _finals({"env_reward": [0.9], "graphirl": [0.5], "xirl": [0.2], "tcn": [0.0]})  # seed 0 of a grid
+    t = check_ordering(one, "success", ORDERINGS["fig15"]).set_index("claim")
+    assert t.loc["graphirl > xirl", "verdict"] == "not testable: too few seeds (n = 1 / 1: its test cannot go " \
+                                                  "below p = 0.500)"
+    three = _finals({"graphirl": [0.7, 0.8, 0.9], "xirl": [0.1, 0.2, 0.3]})  # fully separated, still p = 0.05
+    assert check_ordering(three, "success", [("graphirl", ">", "xirl")]).verdict[0].startswith("not testable: too")
+    four = _finals({"graphirl": [0.7, 0.8, 0.9, 0.6], "xirl": [0.1, 0.2, 0.3, 0.0]})
+    assert check_ordering(four, "success", [("graphirl", ">", "xirl")]).verdict[0] == "holds"  # p = 1/70
+    assert check_ordering(four, "success", [("graphirl", "~", "xirl")]).verdict[0] == "differs"  # p = 2/70
+    # The floor still comes first: both at zero is not a matter of seeds.
+    zero = _finals({"graphirl": [0.0], "xirl": [0.0]})
+    assert check_ordering(zero, "success", [("graphirl", ">", "xirl")]).verdict[0] == AT_FLOOR
