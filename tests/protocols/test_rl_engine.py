@@ -237,3 +237,50 @@ def test_results_of_another_engine_are_refused_unless_asked_for(tmp_path):
                                                     r"protocol runs sbx\..*--allow-mixed"):
         run_protocol(sbx, "smoke", tmp_path / "out", SerialExecutor(), measure=(), rl=False)
     run_protocol(sbx, "smoke", tmp_path / "out", SerialExecutor(), measure=(), rl=False, allow_mixed=True)
+
+
+def _fingerprint(agent) -> str:
+    """A hash of the actor's parameters, whichever backend trains it."""
+    import hashlib
+
+    if hasattr(agent.policy, "actor_state"):
+        import jax
+
+        leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(agent.policy.actor_state.params)]
+    else:
+        leaves = [p.detach().numpy() for p in agent.policy.actor.parameters()]
+    return hashlib.sha1(b"".join(x.tobytes() for x in leaves)).hexdigest()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_runs_agent_at_a_step_does_not_depend_on_its_length_its_evaluations_or_earlier_runs(backend, monkeypatch):
+    """A shorter run is the start of a longer one: at every step both evaluate, the actor is bit for bit the
+    same, whatever the run's total steps (its replay buffer is sized min(buffer_size, total_steps)), how often
+    it is evaluated, or which agents this process trained before. So one run's curve at step k is another's."""
+    from irlbench.protocols import rl as rlmod
+
+    seen: list[tuple[int, str]] = []
+    evaluate = rlmod.EvalCurveCallback._evaluate
+
+    def fingerprinting(self):
+        seen.append((int(self.num_timesteps), _fingerprint(self.model)))
+        evaluate(self)
+
+    monkeypatch.setattr(rlmod.EvalCurveCallback, "_evaluate", fingerprinting)
+    base = RLConfig(total_steps=160, eval_every=40, eval_episodes=1, learning_starts=40, batch_size=16,
+                    net_arch=(8, 8), initial_updates=10, buffer_size=120, backend=backend)
+
+    def run(seed: int = 0, **changes) -> dict[int, str]:
+        seen.clear()
+        rlmod.train_sac(make_env, CountingModel(), dataclasses.replace(base, **changes), seed=seed)
+        return dict(seen)
+
+    short = run(total_steps=80)                 # its buffer holds 80, the long run's 120 (full at 120)
+    run(seed=1)                                 # another agent in between, same networks
+    sparse = run(eval_every=80)
+    full = run()
+    assert sorted(short) == [0, 40, 80] and sorted(sparse) == [0, 80, 160] and sorted(full) == [0, 40, 80, 120, 160]
+    # nothing trains before learning_starts (40, evaluated before its first update); then every evaluation
+    # sees a changed actor
+    assert full[0] == full[40] and len({full[k] for k in (40, 80, 120, 160)}) == 4
+    assert all(full[k] == v for k, v in short.items()) and all(full[k] == v for k, v in sparse.items())
