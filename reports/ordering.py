@@ -1,7 +1,8 @@
 """Does our result keep the paper's claims? Orderings of methods per task, and trends over demo counts.
 
 ``a > b`` holds when a's mean final metric is above b's; it is *significant* when a one-sided
-Mann–Whitney U test of a > b over seeds gives p < α. ``a >= b`` holds unless b's mean is above a's;
+Mann–Whitney U test of a > b over seeds gives p < α (exact: counted over every split of the pooled seeds,
+ties at their midranks, as success rates at 0.00 tie). ``a >= b`` holds unless b's mean is above a's;
 it *differs significantly* only when the test of b > a gives p < α. ``a ~ b`` (comparable) *holds within
 noise* unless a two-sided test finds them different (p < α): with few seeds that is weak evidence of
 equality, and the row's p says how weak. With 5 seeds per method the smallest attainable one-sided p is
@@ -21,10 +22,11 @@ them; not testable when the method beats chance at neither count.
 from __future__ import annotations
 
 import math
+from itertools import combinations
 
 import numpy as np
 import pandas as pd
-from scipy.stats import mannwhitneyu
+from scipy.stats import mannwhitneyu, rankdata
 
 ALPHA = 0.05
 FLOOR = 0.05
@@ -44,21 +46,41 @@ def too_few_seeds(m: int, n: int, two_sided: bool = False) -> str:
             f"{smallest_p(m, n, two_sided):.3f})")
 
 
+EXACT_SPLITS = 200_000
+"""Up to this many ways of splitting the pooled seeds, the rank test's p is exact (every split counted); past
+it (more than 10 seeds against 10) the seeds are many enough for the normal approximation."""
+
+
+def _mann_whitney_p(x: np.ndarray, y: np.ndarray, alternative: str) -> float:
+    """Mann–Whitney U's p over every split of the pooled seeds into groups of len(x) and len(y), ties at
+    their midranks: the fraction of splits whose rank sum for the first group is as extreme as x's.
+
+    Success rates tie often (seeds at 0.00): there SciPy's own test falls back to the normal approximation,
+    which with 2 seeds against 2 gives p = 0.11 for a split no test of 4 seeds can make below 1/6, and for
+    identical constants (zero variance) no p at all. The permutation distribution of the rank sum is exact
+    with or without ties (without, it is SciPy's exact test), so p never goes below ``smallest_p``.
+    """
+    m, n = len(x), len(y)
+    if math.comb(m + n, m) > EXACT_SPLITS:
+        return float(mannwhitneyu(x, y, alternative=alternative).pvalue)
+    ranks = rankdata(np.concatenate([x, y]))
+    sums = ranks[np.array(list(combinations(range(m + n), m)))].sum(axis=1)
+    observed, tol = ranks[:m].sum(), 1e-9 * (m + n) ** 2
+    greater, less = np.mean(sums >= observed - tol), np.mean(sums <= observed + tol)
+    return float({"greater": greater, "less": less}.get(alternative, min(1.0, 2 * min(greater, less))))
+
+
 def _p_greater(x: np.ndarray, y: np.ndarray) -> float:
-    """One-sided p of "x is stochastically greater than y" (1.0 when the samples are identical constants)."""
+    """One-sided p of "x is stochastically greater than y" (1.0 when every seed of both has one value)."""
     if len(x) == 0 or len(y) == 0:
         return float("nan")
-    if np.all(x == x[0]) and np.all(y == y[0]) and x[0] == y[0]:
-        return 1.0
-    return float(mannwhitneyu(x, y, alternative="greater").pvalue)
+    return _mann_whitney_p(x, y, "greater")
 
 
 def _p_two_sided(x: np.ndarray, y: np.ndarray) -> float:
     if len(x) == 0 or len(y) == 0:
         return float("nan")
-    if np.all(x == x[0]) and np.all(y == y[0]):
-        return 1.0 if x[0] == y[0] else 0.0 if min(len(x), len(y)) > 2 else 1.0
-    return float(mannwhitneyu(x, y, alternative="two-sided").pvalue)
+    return _mann_whitney_p(x, y, "two-sided")
 
 
 def beats_chance(x: np.ndarray, chance: np.ndarray | None) -> bool:

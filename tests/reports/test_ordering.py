@@ -141,3 +141,38 @@ def test_a_comparison_whose_seeds_cannot_reach_significance_says_too_few_seeds()
     # The floor still comes first: both at zero is not a matter of seeds.
     zero = _finals({"graphirl": [0.0], "xirl": [0.0]})
     assert check_ordering(zero, "success", [("graphirl", ">", "xirl")]).verdict[0] == AT_FLOOR
+
+
+def test_the_rank_test_is_exact_with_ties_and_never_beats_the_smallest_p():
+    """Seeds at 0.00 tie: the normal approximation SciPy falls back to there gave p = 0.110 for 2 seeds against
+    2, below the 1/6 no split of 4 seeds can beat; the exact count gives 1/6, and SciPy's exact p without ties."""
+    from scipy.stats import mannwhitneyu
+
+    from irlbench.reports.ordering import smallest_p
+
+    tied = _finals({"graphirl": [0.25, 0.27], "xirl": [0.0, 0.0]})
+    row = check_ordering(tied, "success", [("graphirl", ">", "xirl")]).iloc[0]
+    assert row.p_value == pytest.approx(1 / 6) and row.p_value >= smallest_p(2, 2)
+    assert mannwhitneyu([0.25, 0.27], [0.0, 0.0], alternative="greater").pvalue < 0.12  # what it was
+    # Five seeds, all at one value each side: fully separated, p = 1/252 one-sided and 2/252 two-sided.
+    flat = _finals({"graphirl": [0.4] * 5, "xirl": [0.0] * 5})
+    t = check_ordering(flat, "success", [("graphirl", ">", "xirl"), ("graphirl", "~", "xirl")]).set_index("claim")
+    assert t.loc["graphirl > xirl", "p_value"] == pytest.approx(1 / 252)
+    assert t.loc["graphirl ~ xirl", "p_value"] == pytest.approx(2 / 252) and t.loc["graphirl ~ xirl", "verdict"] == \
+        "differs"
+    # Partly tied seeds: the count over the 252 splits, by hand.
+    x, y = [0.1, 0.3, 0.3, 0.5, 0.2], [0.0, 0.1, 0.0, 0.2, 0.0]
+    p = check_ordering(_finals({"graphirl": x, "xirl": y}), "success", [("graphirl", ">", "xirl")]).p_value[0]
+    from itertools import combinations
+
+    from scipy.stats import rankdata
+
+    ranks = rankdata(x + y)
+    sums = [ranks[list(c)].sum() for c in combinations(range(10), 5)]
+    assert p == pytest.approx(np.mean([s >= ranks[:5].sum() - 1e-9 for s in sums])) and p == pytest.approx(5 / 252)
+    # Without ties the count is SciPy's exact test.
+    rng = np.random.default_rng(0)
+    a, b = rng.random(5), rng.random(4)
+    p = check_ordering(_finals({"graphirl": list(a), "xirl": list(b)}), "success",
+                       [("graphirl", ">", "xirl")], floor=0).p_value[0]
+    assert p == pytest.approx(mannwhitneyu(a, b, alternative="greater", method="exact").pvalue)
