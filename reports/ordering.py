@@ -5,18 +5,29 @@ Mann–Whitney U test of a > b over seeds gives p < α (exact: counted over ever
 ties at their midranks, as success rates at 0.00 tie). ``a >= b`` holds unless b's mean is above a's;
 it *differs significantly* only when the test of b > a gives p < α. ``a ~ b`` (comparable) *holds within
 noise* unless a two-sided test finds them different (p < α): with few seeds that is weak evidence of
-equality, and the row's p says how weak. With 5 seeds per method the smallest attainable one-sided p is
-1/252, so α = 0.05 needs a clear separation of the seeds.
+equality, and the row's p says how weak.
+
+*Multiple comparisons.* A figure makes each claim on several tasks (Fig. 13: ``graphirl > tcn`` on 8 cells),
+and one of 8 true-null tests passes p < 0.05 by luck a third of the time. So the verdicts compare Holm's
+adjusted p (``holm``) with α, the family being one claim over every task of the report on which both methods
+were measured: the chance that any task of a claim is called significant when the claim is false on all of
+them stays below α. Different claims are not corrected against each other (each is the paper's own claim,
+read on its own), and the zero-action gate below is not corrected either (it only withholds verdicts). The
+raw p is kept beside the adjusted one. With 5 seeds per method the smallest one-sided p is 1/252 = 0.004,
+which Holm over up to 12 tasks lets through (0.05 / 12 = 0.0042); with 4 seeds (1/70 = 0.014) Holm over 4
+tasks does not, and the row says too few seeds.
 
 A comparison is *not testable* when its runs cannot tell the methods apart at this budget: when both means
 lie below ``FLOOR`` (success or score in [0, 1]); when it has too few seeds for its test ever to reach p < α
-(``smallest_p``: with 1 seed against 1, or 3 against 3, no outcome is significant: a grid run seed by seed
-says so until its seeds are in); or, where the zero-action policy's runs on the task are given (``chance``),
-when neither method beats them (one-sided test, p < α). Such a row says so rather than "holds" or "differs".
+(``smallest_p``: with 1 seed against 1, or 3 against 3, no outcome is significant; nor with 4 against 4 on a
+claim of 4 tasks once Holm's correction divides α by 4: a grid run seed by seed says so until its seeds are
+in); or, where the zero-action policy's runs on the task are given (``chance``), when neither method beats
+them (one-sided test, p < α). Such a row says so rather than "holds" or "differs".
 
 A *trend* (``check_trend``) compares one method's final metric at the most and the fewest demos of a task:
 ``degrades`` holds when the most beat the fewest (one-sided test), ``flat`` when no two-sided test separates
-them; not testable when the method beats chance at neither count.
+them; not testable when the method beats chance at neither count. A trend over several tasks is one family
+for Holm's correction, as a claim is.
 """
 
 from __future__ import annotations
@@ -41,9 +52,24 @@ def smallest_p(m: int, n: int, two_sided: bool = False) -> float:
     return min(1.0, (2 if two_sided else 1) / math.comb(m + n, m)) if m and n else 1.0
 
 
-def too_few_seeds(m: int, n: int, two_sided: bool = False) -> str:
+def too_few_seeds(m: int, n: int, two_sided: bool = False, family: int = 1) -> str:
+    holm_ = f"; Holm over {family} tasks needs p < {ALPHA / family:.4f}" if family > 1 else ""
     return (f"not testable: too few seeds (n = {m} / {n}: its test cannot go below p = "
-            f"{smallest_p(m, n, two_sided):.3f})")
+            f"{smallest_p(m, n, two_sided):.3f}{holm_})")
+
+
+def holm(p) -> np.ndarray:
+    """Holm's step-down adjusted p values of one family of tests (NaN, a test not made, stays NaN and does
+    not count): sorted ascending, the i-th of m is scaled by m - i + 1, made non-decreasing, capped at 1.
+    A test is significant at family-wise level α when its adjusted p is below α."""
+    p = np.asarray(p, dtype=float)
+    out = np.full(p.shape, np.nan)
+    made = np.flatnonzero(~np.isnan(p))
+    if len(made):
+        order = made[np.argsort(p[made], kind="stable")]
+        scaled = (len(made) - np.arange(len(made))) * p[order]
+        out[order] = np.minimum(1.0, np.maximum.accumulate(scaled))
+    return out
 
 
 EXACT_SPLITS = 200_000
@@ -91,14 +117,42 @@ def beats_chance(x: np.ndarray, chance: np.ndarray | None) -> bool:
 
 
 def _untestable(xa: np.ndarray, xb: np.ndarray, chance: np.ndarray | None, floor: float,
-                two_sided: bool = False) -> str | None:
+                two_sided: bool = False, family: int = 1, family_smallest: float = 0.0) -> str | None:
+    """Why the comparison cannot be told at this budget, or None. ``family``: the tests in its Holm family;
+    ``family_smallest``: the smallest p any of them can reach (Holm lets none through unless family times
+    that is below α)."""
     if max(xa.mean(), xb.mean()) < floor:
         return AT_FLOOR
-    if smallest_p(len(xa), len(xb), two_sided) >= ALPHA:
-        return too_few_seeds(len(xa), len(xb), two_sided)
+    own = smallest_p(len(xa), len(xb), two_sided)
+    if own >= ALPHA or family * min(own, family_smallest or own) >= ALPHA:
+        return too_few_seeds(len(xa), len(xb), two_sided, family)
     if chance is not None and len(chance) and not (beats_chance(xa, chance) or beats_chance(xb, chance)):
         return AT_CHANCE
     return None
+
+
+def _family_adjust(rows: list[dict], samples: list[tuple], key: str, chance: dict, floor: float,
+                   verdict_of) -> None:
+    """Holm within each family (rows sharing ``key``), then each row's verdict: ``verdict_of(row, p)`` from
+    its adjusted p, unless the comparison is not testable (``_untestable``)."""
+    for fam in {r[key] for r in rows}:
+        idx = [i for i, r in enumerate(rows) if r[key] == fam and not np.isnan(r["p_value"])]
+        adjusted = holm([rows[i]["p_value"] for i in idx])
+        reach = min(smallest_p(len(samples[i][0]), len(samples[i][1]), samples[i][2]) for i in idx) if idx else 1
+        for i, q in zip(idx, adjusted, strict=True):
+            xa, xb, two_sided = samples[i]
+            rows[i].update(p_holm=float(q), family=len(idx))
+            rows[i]["verdict"] = _untestable(xa, xb, chance.get(rows[i]["task"]), floor, two_sided, len(idx),
+                                             reach) or verdict_of(rows[i], q)
+
+
+def _ordering_verdict(row: dict, p: float) -> str:
+    rel = row["rel"]
+    if rel == ">":
+        return ("holds" if p < ALPHA else "holds, not significant") if row["mean_a"] > row["mean_b"] else "differs"
+    if rel == ">=":
+        return ("differs" if p < ALPHA else "holds within noise") if row["mean_b"] > row["mean_a"] else "holds"
+    return "differs" if p < ALPHA else "holds within noise"
 
 
 def check_ordering(finals: pd.DataFrame, metric: str, ordering, floor: float = FLOOR,
@@ -106,91 +160,92 @@ def check_ordering(finals: pd.DataFrame, metric: str, ordering, floor: float = F
     """``finals``: one row per run with columns task, method, ``metric``. ``ordering``: ``(a, rel, b)`` triples.
     ``chance``: per task, the zero-action policy's metric per seed (the comparison's chance level).
 
-    Pairs that cannot be told apart at this budget (module docstring) get ``AT_CHANCE`` or ``AT_FLOOR``;
-    their p-value is still reported.
+    Each row: the raw one-sided (two-sided for ``~``) p, Holm's adjusted p over the claim's tasks (``p_holm``,
+    ``family`` tests) and the verdict from the adjusted p. Pairs that cannot be told apart at this budget
+    (module docstring) get ``AT_CHANCE``, ``AT_FLOOR`` or too few seeds; their p-values are still reported.
     """
-    rows = []
-    chance = chance or {}
+    for _, rel, _ in ordering:
+        if rel not in RELATIONS:
+            raise ValueError(f"ordering relation must be one of {', '.join(RELATIONS)}, got {rel!r}")
+    rows, samples = [], []
     for task, g in finals.groupby("task"):
         for a, rel, b in ordering:
-            if rel not in RELATIONS:
-                raise ValueError(f"ordering relation must be one of {', '.join(RELATIONS)}, got {rel!r}")
             xa = g.loc[g.method == a, metric].dropna().to_numpy(dtype=float)  # runs that recorded the metric
             xb = g.loc[g.method == b, metric].dropna().to_numpy(dtype=float)
-            row = {"task": task, "claim": f"{a} {rel} {b}", "n_a": len(xa), "n_b": len(xb),
+            row = {"task": task, "claim": f"{a} {rel} {b}", "rel": rel, "n_a": len(xa), "n_b": len(xb),
                    "mean_a": float(xa.mean()) if len(xa) else float("nan"),
-                   "mean_b": float(xb.mean()) if len(xb) else float("nan")}
-            if not len(xa) or not len(xb):
-                row.update(p_value=float("nan"), verdict="not measured")
-            elif rel == ">":
-                p = _p_greater(xa, xb)
-                holds = row["mean_a"] > row["mean_b"]
-                row.update(p_value=p, verdict=("holds" if p < ALPHA else "holds, not significant") if holds
-                           else "differs")
-            elif rel == ">=":
-                p = _p_greater(xb, xa)
-                differs = row["mean_b"] > row["mean_a"]
-                row.update(p_value=p, verdict=("differs" if p < ALPHA else "holds within noise") if differs
-                           else "holds")
-            else:
-                p = _p_two_sided(xa, xb)
-                row.update(p_value=p, verdict="differs" if p < ALPHA else "holds within noise")
+                   "mean_b": float(xb.mean()) if len(xb) else float("nan"),
+                   "p_value": float("nan"), "p_holm": float("nan"), "family": 0, "verdict": "not measured"}
             if len(xa) and len(xb):
-                row["verdict"] = _untestable(xa, xb, chance.get(task), floor, rel == "~") or row["verdict"]
+                row["p_value"] = (_p_greater(xa, xb) if rel == ">" else _p_greater(xb, xa) if rel == ">="
+                                  else _p_two_sided(xa, xb))
             rows.append(row)
-    return pd.DataFrame(rows)
+            samples.append((xa, xb, rel == "~"))
+    _family_adjust(rows, samples, "claim", chance or {}, floor, _ordering_verdict)
+    return pd.DataFrame(rows).drop(columns="rel") if rows else pd.DataFrame(rows)
 
 
 TRENDS = ("degrades", "flat")
 
 
+def _trend_verdict(row: dict, p: float) -> str:
+    if row["kind"] == "degrades":
+        return ("holds" if p < ALPHA else "holds, not significant") if row["mean_a"] > row["mean_b"] \
+            else "does not hold"
+    return "does not hold" if p < ALPHA else "holds within noise"
+
+
 def check_trend(finals: pd.DataFrame, metric: str, trends, chance: dict[str, np.ndarray] | None = None,
                 floor: float = FLOOR) -> pd.DataFrame:
     """``trends``: ``(method, task prefix, "degrades" | "flat")``: the method's final metric at the most demos
-    against the fewest, on every task of ``finals`` that starts with the prefix (``n_demos`` column)."""
-    rows = []
-    chance = chance or {}
+    against the fewest, on every task of ``finals`` that starts with the prefix (``n_demos`` column); Holm's
+    correction over those tasks, as in ``check_ordering``."""
+    rows, samples = [], []
     for method, prefix, kind in trends:
         if kind not in TRENDS:
             raise ValueError(f"trend must be one of {', '.join(TRENDS)}, got {kind!r}")
         for task, g in finals[finals.task.str.startswith(prefix) & (finals.method == method)].groupby("task"):
             counts = sorted(g.n_demos.dropna().unique())
-            row = {"task": task, "claim": f"{method} {kind} with fewer demos", "most": None, "fewest": None,
-                   "n_a": 0, "n_b": 0, "mean_a": float("nan"), "mean_b": float("nan"), "p_value": float("nan")}
-            if len(counts) < 2:
-                rows.append({**row, "verdict": "not measured (one demo count)"})
-                continue
-            xa = g.loc[g.n_demos == counts[-1], metric].dropna().to_numpy(dtype=float)
-            xb = g.loc[g.n_demos == counts[0], metric].dropna().to_numpy(dtype=float)
-            row.update(most=int(counts[-1]), fewest=int(counts[0]), n_a=len(xa), n_b=len(xb),
-                       mean_a=float(xa.mean()), mean_b=float(xb.mean()))
-            if kind == "degrades":
-                p = _p_greater(xa, xb)
-                verdict = ("holds" if p < ALPHA else "holds, not significant") if xa.mean() > xb.mean() \
-                    else "does not hold"
-            else:
-                p = _p_two_sided(xa, xb)
-                verdict = "does not hold" if p < ALPHA else "holds within noise"
-            row.update(p_value=p, verdict=_untestable(xa, xb, chance.get(task), floor, kind == "flat") or verdict)
+            row = {"task": task, "claim": f"{method} {kind} with fewer demos", "kind": kind, "most": None,
+                   "fewest": None, "n_a": 0, "n_b": 0, "mean_a": float("nan"), "mean_b": float("nan"),
+                   "p_value": float("nan"), "p_holm": float("nan"), "family": 0,
+                   "verdict": "not measured (one demo count)"}
+            xa = xb = np.empty(0)
+            if len(counts) >= 2:
+                xa = g.loc[g.n_demos == counts[-1], metric].dropna().to_numpy(dtype=float)
+                xb = g.loc[g.n_demos == counts[0], metric].dropna().to_numpy(dtype=float)
+                row.update(most=int(counts[-1]), fewest=int(counts[0]), n_a=len(xa), n_b=len(xb),
+                           mean_a=float(xa.mean()), mean_b=float(xb.mean()),
+                           p_value=_p_greater(xa, xb) if kind == "degrades" else _p_two_sided(xa, xb))
             rows.append(row)
-    return pd.DataFrame(rows)
+            samples.append((xa, xb, kind == "flat"))
+    _family_adjust(rows, samples, "claim", chance or {}, floor, _trend_verdict)
+    return pd.DataFrame(rows).drop(columns="kind") if rows else pd.DataFrame(rows)
+
+
+def _p(p: float) -> str:
+    return "-" if np.isnan(p) else f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
+
+
+def _holm_cell(r) -> str:
+    """The adjusted p and its family size (\"0.016 (of 4)\"), or the raw p's dash."""
+    return "-" if np.isnan(r.p_holm) else f"{_p(r.p_holm)} (of {int(r.family)})"
 
 
 def trend_markdown(table: pd.DataFrame, metric: str) -> list[str]:
-    lines = [f"| task | the paper's claim | ours: mean {metric}, most vs fewest demos | n | p | verdict |",
-             "|---|---|---|---|---|---|"]
+    lines = [f"| task | the paper's claim | ours: mean {metric}, most vs fewest demos | n | p | p (Holm) | verdict |",
+             "|---|---|---|---|---|---|---|"]
     for _, r in table.iterrows():
-        p = "-" if np.isnan(r.p_value) else f"{r.p_value:.3f}"
         nums = "-" if r.most is None else f"{r.mean_a:.3f} ({r.most}) vs {r.mean_b:.3f} ({r.fewest})"
-        lines.append(f"| {r.task} | {r.claim} | {nums} | {r.n_a} / {r.n_b} | {p} | {r.verdict} |")
+        lines.append(f"| {r.task} | {r.claim} | {nums} | {r.n_a} / {r.n_b} | {_p(r.p_value)} | {_holm_cell(r)} "
+                     f"| {r.verdict} |")
     return lines
 
 
 def ordering_markdown(table: pd.DataFrame, metric: str) -> list[str]:
-    lines = [f"| task | the paper's claim | ours: mean {metric} (a vs b) | n | p | verdict |",
-             "|---|---|---|---|---|---|"]
+    lines = [f"| task | the paper's claim | ours: mean {metric} (a vs b) | n | p | p (Holm) | verdict |",
+             "|---|---|---|---|---|---|---|"]
     for _, r in table.iterrows():
-        p = "-" if np.isnan(r.p_value) else f"{r.p_value:.3f}"
-        lines.append(f"| {r.task} | {r.claim} | {r.mean_a:.3f} vs {r.mean_b:.3f} | {r.n_a} / {r.n_b} | {p} "
-                     f"| {r.verdict} |")
+        lines.append(f"| {r.task} | {r.claim} | {r.mean_a:.3f} vs {r.mean_b:.3f} | {r.n_a} / {r.n_b} "
+                     f"| {_p(r.p_value)} | {_holm_cell(r)} | {r.verdict} |")
     return lines

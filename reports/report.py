@@ -106,8 +106,8 @@ def secondary_markdown(finals: pd.DataFrame, cells: list, profile: str, ordering
             lines.append(f"| {task} | {method} | {n_demos or '-'} | " + " | ".join(vals) + " |")
     if ordering and "success_15" in names:
         table = check_ordering(finals, "success_15", ordering)
-        lines += ["", "The paper's ordering checked on `success_15` instead of the paper's metric (same test as "
-                  "above):", "", *ordering_markdown(table, "success_15")]
+        lines += ["", "The paper's ordering checked on `success_15` instead of the paper's metric (same test and "
+                  "correction as above):", "", *ordering_markdown(table, "success_15")]
     return lines
 
 
@@ -456,10 +456,13 @@ def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration
         verdicts.append(table)
         lines += ["", "## The paper's ordering of methods", "",
                   f"Final {metric} per method (profile `{profile}`, n = seeds); Mann–Whitney U over seeds, one-sided "
-                  "for `>` and `>=`, two-sided for `~` (comparable). A comparison is *not testable* where both are at "
-                  "the floor, where it has too few seeds for its test ever to reach p < 0.05 (a grid still running "
-                  "seed by seed), or where neither method beats the zero-action policy on the task (one-sided test "
-                  "against its runs, below): this budget has not taken either off the chance level (see "
+                  "for `>` and `>=`, two-sided for `~` (comparable). The verdict is read from Holm's adjusted p "
+                  "(`p (Holm)`, of the claim's tasks in this report): one claim over several tasks is one family "
+                  "of tests, so a lucky task does not make it hold; the raw p is beside it. A comparison is *not "
+                  "testable* where both are at the floor, where it has too few seeds for its test ever to reach "
+                  "p < 0.05 after the correction (a grid still running seed by seed), or where neither method "
+                  "beats the zero-action policy on the task (one-sided test against its runs, below, "
+                  "uncorrected): this budget has not taken either off the chance level (see "
                   "`reports/ordering.py` for the verdicts).",
                   "", *ordering_markdown(table, metric)]
         if (table.verdict == "differs").any():
@@ -483,8 +486,9 @@ def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration
         lines += ["", "## The paper's trend over demo counts", "",
                   f"Final {metric} of one method at the most demos against the fewest (profile `{profile}`, n = "
                   "seeds); `degrades`: one-sided Mann–Whitney U (the most above the fewest), `flat`: two-sided (no "
-                  "difference). Not testable where the method beats the zero-action policy at neither count, or where "
-                  "too few seeds are in for the test ever to reach p < 0.05.", "",
+                  "difference); the verdict from Holm's adjusted p over the trend's tasks. Not testable where the "
+                  "method beats the zero-action policy at neither count, or where too few seeds are in for the "
+                  "test ever to reach p < 0.05 after the correction.", "",
                   *trend_markdown(table, metric)]
     if verdicts:
         pd.concat(verdicts, ignore_index=True).assign(protocol=rec.name, profile=profile).to_json(

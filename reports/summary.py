@@ -49,6 +49,11 @@ def _num(x: Any, fmt: str = ".3f") -> str:
     return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else format(x, fmt)
 
 
+def _holm(r: dict) -> str:
+    """The adjusted p and its family (\"0.016 (of 4)\"); "-" for verdicts written before the correction."""
+    return "-" if not r.get("family") else f"{_num(r.get('p_holm'))} (of {r['family']})"
+
+
 def summary_markdown(out: Path, dest: Path | None = None) -> str:
     """The page (links relative to ``dest``'s folder, or to ``out``)."""
     rows = collect(out)
@@ -57,9 +62,10 @@ def summary_markdown(out: Path, dest: Path | None = None) -> str:
              f"Generated {datetime.now(UTC):%Y-%m-%d %H:%M} UTC by `irlbench summary` from the verdicts each report "
              f"wrote under `{out}`. One row per claim and task: our means (a vs b: the two methods, or one method at "
              "the most vs the fewest demos), the protocol version the runs are of, the seeds per mean, the test's p "
-             "(Mann–Whitney U over seeds; "
-             "`reports/ordering.py`), and the verdict. *Not testable* rows name why (both at the floor, too few "
-             "seeds in yet for the test to reach p < 0.05, or neither above the zero-action policy at this "
+             "(Mann–Whitney U over seeds; `reports/ordering.py`), Holm's adjusted p over the claim's tasks in "
+             "that report (of how many), and the verdict, read from the adjusted p. *Not testable* rows name why "
+             "(both at the floor, too few seeds in yet for the corrected test to reach p < 0.05, or neither "
+             "above the zero-action policy at this "
              "budget): they neither support nor contradict the "
              "paper. Every number is at the profile named, far below the paper's budgets; each report lists its "
              "deviations from the paper's protocol.", ""]
@@ -74,12 +80,13 @@ def summary_markdown(out: Path, dest: Path | None = None) -> str:
         if not got:
             lines += [f"Not run yet with verdicts: `irlbench reproduce {name} --profile small` writes them.", ""]
             continue
-        lines += ["| profile | version | seeds | runs | task | claim | ours (a vs b) | n | p | verdict | report |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines += ["| profile | version | seeds | runs | task | claim | ours (a vs b) | n | p | p (Holm) | verdict "
+                  "| report |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in got:
             report = os.path.relpath(Path(r["folder"]) / "report.md", base)
             if "claim" not in r:
-                lines.append(f"| `{r['profile']}` | - | - | - | - | - | - | - | - | {r['verdict']} "
+                lines.append(f"| `{r['profile']}` | - | - | - | - | - | - | - | - | - | {r['verdict']} "
                              f"| [report]({report}) |")
                 continue
             ours = f"{_num(r.get('mean_a'))} vs {_num(r.get('mean_b'))}"
@@ -88,7 +95,8 @@ def summary_markdown(out: Path, dest: Path | None = None) -> str:
             runs = f"{r['runs']} of {r['expected_runs']}" if r.get("expected_runs") else str(r["runs"])
             lines.append(f"| `{r['profile']}` | {r.get('version', '-')} | {r.get('seeds', '-')} | {runs} | {r['task']} "
                          f"| {r['claim']} | {ours} "
-                         f"| {r.get('n_a', '-')} / {r.get('n_b', '-')} | {_num(r.get('p_value'))} | {r['verdict']} "
+                         f"| {r.get('n_a', '-')} / {r.get('n_b', '-')} | {_num(r.get('p_value'))} | {_holm(r)} "
+                         f"| {r['verdict']} "
                          f"| [report]({report}) |")
         lines.append("")
     lines += _archived(Path(out).parent / "archive", base)

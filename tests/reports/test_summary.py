@@ -20,7 +20,8 @@ def _folder(out, protocol, verdicts, version=3, seeds=5, runs=2, expected=4):
 
 
 ROW = {"task": "mujoco/state-pusher", "claim": "graphirl > xirl", "n_a": 5, "n_b": 5, "mean_a": 0.5,
-       "mean_b": 0.1, "p_value": 0.004, "verdict": "holds", "protocol": "fig15", "profile": "small"}
+       "mean_b": 0.1, "p_value": 0.004, "p_holm": 0.008, "family": 2, "verdict": "holds", "protocol": "fig15",
+       "profile": "small"}
 
 
 def test_each_verdict_is_a_row_with_its_protocol_facts_and_a_link(tmp_path):
@@ -35,7 +36,8 @@ def test_each_verdict_is_a_row_with_its_protocol_facts_and_a_link(tmp_path):
     dest = tmp_path / "reports" / "README.md"
     text = write_summary(out, dest).read_text()
     assert ("| `small` | 3 | 5 | 2 of 4 | mujoco/state-pusher | graphirl > xirl | 0.500 vs 0.100 | 5 / 5 | 0.004 "
-            "| holds | [report](../results/fig15/small/report.md) |") in text
+            "| 0.008 (of 2) | holds | [report](../results/fig15/small/report.md) |") in text
+    assert "| 0.050 | - | holds, not significant |" in text  # written before the correction: no adjusted p
     assert "0.900 (256 demos) vs 0.200 (16)" in text and "| `small` | 5 | 3 | 4 of 4 |" in text
     # a protocol with a claim and no verdicts is named as not run, with the command that runs it
     assert "## xmagical-cross-env" in text and "`irlbench reproduce xmagical-cross-env --profile small`" in text
