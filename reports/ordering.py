@@ -7,27 +7,29 @@ it *differs significantly* only when the test of b > a gives p < α. ``a ~ b`` (
 noise* unless a two-sided test finds them different (p < α): with few seeds that is weak evidence of
 equality, and the row's p says how weak.
 
-*Multiple comparisons.* A figure makes each claim on several tasks (Fig. 13: ``graphirl > tcn`` on 8 cells),
-and one of 8 true-null tests passes p < 0.05 by luck a third of the time. So the verdicts compare Holm's
-adjusted p (``holm``) with α, the family being one claim over every task of the report on which both methods
-were measured: the chance that any task of a claim is called significant when the claim is false on all of
-them stays below α. Different claims are not corrected against each other (each is the paper's own claim,
-read on its own), and the zero-action gate below is not corrected either (it only withholds verdicts). The
-raw p is kept beside the adjusted one. With 5 seeds per method the smallest one-sided p is 1/252 = 0.004,
-which Holm over up to 12 tasks lets through (0.05 / 12 = 0.0042); with 4 seeds (1/70 = 0.014) Holm over 4
-tasks does not, and the row says too few seeds.
+*Multiple comparisons.* A figure panel makes each claim on several embodiments (Fig. 13's Standard panel:
+``graphirl > tcn`` on 4 agents), and one of 4 true-null tests passes p < 0.05 by luck a fifth of the time.
+So the verdicts compare Holm's adjusted p (``holm``) with α, the family being one claim over the embodiments
+of one task and environment (``panel``: the task name without its embodiment, as the paper draws a panel)
+on which both methods were measured: the chance that any embodiment is called significant when the claim is
+false on all of them stays below α. Different claims and different panels (Fig. 13's Standard and Diverse)
+are not corrected against each other (each is the paper's own statement, read on its own), and the
+zero-action gate below is not corrected either (it only withholds verdicts). The raw p is kept beside the
+adjusted one. With 5 seeds per method over 4 embodiments the smallest adjusted p is 4/252 = 0.016 one-sided
+and 8/252 = 0.032 two-sided, both under α; with 4 seeds (4 x 1/70 = 0.057) none passes, and the row says too
+few seeds.
 
 A comparison is *not testable* when its runs cannot tell the methods apart at this budget: when both means
 lie below ``FLOOR`` (success or score in [0, 1]); when it has too few seeds for its test ever to reach p < α
 (``smallest_p``: with 1 seed against 1, or 3 against 3, no outcome is significant; nor with 4 against 4 on a
-claim of 4 tasks once Holm's correction divides α by 4: a grid run seed by seed says so until its seeds are
+claim over 4 embodiments once Holm's correction divides α by 4: a grid run seed by seed says so until its seeds are
 in); or, where the zero-action policy's runs on the task are given (``chance``), when neither method beats
 them (one-sided test, p < α). Such a row says so rather than "holds" or "differs".
 
 A *trend* (``check_trend``) compares one method's final metric at the most and the fewest demos of a task:
 ``degrades`` holds when the most beat the fewest (one-sided test), ``flat`` when no two-sided test separates
-them; not testable when the method beats chance at neither count. A trend over several tasks is one family
-for Holm's correction, as a claim is.
+them; not testable when the method beats chance at neither count. A trend over several embodiments of one
+panel is one family for Holm's correction, as a claim is.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ def smallest_p(m: int, n: int, two_sided: bool = False) -> float:
 
 
 def too_few_seeds(m: int, n: int, two_sided: bool = False, family: int = 1) -> str:
-    holm_ = f"; Holm over {family} tasks needs p < {ALPHA / family:.4f}" if family > 1 else ""
+    holm_ = f"; Holm over {family} embodiments needs p < {ALPHA / family:.4f}" if family > 1 else ""
     return (f"not testable: too few seeds (n = {m} / {n}: its test cannot go below p = "
             f"{smallest_p(m, n, two_sided):.3f}{holm_})")
 
@@ -131,12 +133,22 @@ def _untestable(xa: np.ndarray, xb: np.ndarray, chance: np.ndarray | None, floor
     return None
 
 
-def _family_adjust(rows: list[dict], samples: list[tuple], key: str, chance: dict, floor: float,
-                   verdict_of) -> None:
-    """Holm within each family (rows sharing ``key``), then each row's verdict: ``verdict_of(row, p)`` from
-    its adjusted p, unless the comparison is not testable (``_untestable``)."""
-    for fam in {r[key] for r in rows}:
-        idx = [i for i, r in enumerate(rows) if r[key] == fam and not np.isnan(r["p_value"])]
+def panel(task: str) -> str:
+    """The figure panel a task's runs are drawn in: its name without the embodiment
+    (``xmagical/sweep-to-top:gripper:diverse`` -> ``xmagical/sweep-to-top:diverse``); a name without one is its
+    own panel. A claim's Holm family is its rows in one panel."""
+    parts = task.split(":")
+    return f"{parts[0]}:{parts[2]}" if len(parts) == 3 else task
+
+
+def _family_adjust(rows: list[dict], samples: list[tuple], chance: dict, floor: float, verdict_of) -> None:
+    """Holm within each family (rows of one claim in one ``panel``), then each row's verdict:
+    ``verdict_of(row, p)`` from its adjusted p, unless the comparison is not testable (``_untestable``)."""
+    def family(r: dict) -> tuple[str, str]:
+        return r["claim"], panel(r["task"])
+
+    for fam in {family(r) for r in rows}:
+        idx = [i for i, r in enumerate(rows) if family(r) == fam and not np.isnan(r["p_value"])]
         adjusted = holm([rows[i]["p_value"] for i in idx])
         reach = min(smallest_p(len(samples[i][0]), len(samples[i][1]), samples[i][2]) for i in idx) if idx else 1
         for i, q in zip(idx, adjusted, strict=True):
@@ -160,9 +172,10 @@ def check_ordering(finals: pd.DataFrame, metric: str, ordering, floor: float = F
     """``finals``: one row per run with columns task, method, ``metric``. ``ordering``: ``(a, rel, b)`` triples.
     ``chance``: per task, the zero-action policy's metric per seed (the comparison's chance level).
 
-    Each row: the raw one-sided (two-sided for ``~``) p, Holm's adjusted p over the claim's tasks (``p_holm``,
-    ``family`` tests) and the verdict from the adjusted p. Pairs that cannot be told apart at this budget
-    (module docstring) get ``AT_CHANCE``, ``AT_FLOOR`` or too few seeds; their p-values are still reported.
+    Each row: the raw one-sided (two-sided for ``~``) p, Holm's adjusted p over the claim's embodiments in its
+    ``panel`` (``p_holm``, ``family`` tests) and the verdict from the adjusted p. Pairs that cannot be told
+    apart at this budget (module docstring) get ``AT_CHANCE``, ``AT_FLOOR`` or too few seeds; their p-values
+    are still reported.
     """
     for _, rel, _ in ordering:
         if rel not in RELATIONS:
@@ -181,7 +194,7 @@ def check_ordering(finals: pd.DataFrame, metric: str, ordering, floor: float = F
                                   else _p_two_sided(xa, xb))
             rows.append(row)
             samples.append((xa, xb, rel == "~"))
-    _family_adjust(rows, samples, "claim", chance or {}, floor, _ordering_verdict)
+    _family_adjust(rows, samples, chance or {}, floor, _ordering_verdict)
     return pd.DataFrame(rows).drop(columns="rel") if rows else pd.DataFrame(rows)
 
 
@@ -199,7 +212,7 @@ def check_trend(finals: pd.DataFrame, metric: str, trends, chance: dict[str, np.
                 floor: float = FLOOR) -> pd.DataFrame:
     """``trends``: ``(method, task prefix, "degrades" | "flat")``: the method's final metric at the most demos
     against the fewest, on every task of ``finals`` that starts with the prefix (``n_demos`` column); Holm's
-    correction over those tasks, as in ``check_ordering``."""
+    correction over the embodiments of a panel, as in ``check_ordering``."""
     rows, samples = [], []
     for method, prefix, kind in trends:
         if kind not in TRENDS:
@@ -219,7 +232,7 @@ def check_trend(finals: pd.DataFrame, metric: str, trends, chance: dict[str, np.
                            p_value=_p_greater(xa, xb) if kind == "degrades" else _p_two_sided(xa, xb))
             rows.append(row)
             samples.append((xa, xb, kind == "flat"))
-    _family_adjust(rows, samples, "claim", chance or {}, floor, _trend_verdict)
+    _family_adjust(rows, samples, chance or {}, floor, _trend_verdict)
     return pd.DataFrame(rows).drop(columns="kind") if rows else pd.DataFrame(rows)
 
 

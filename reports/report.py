@@ -457,8 +457,9 @@ def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration
         lines += ["", "## The paper's ordering of methods", "",
                   f"Final {metric} per method (profile `{profile}`, n = seeds); Mann–Whitney U over seeds, one-sided "
                   "for `>` and `>=`, two-sided for `~` (comparable). The verdict is read from Holm's adjusted p "
-                  "(`p (Holm)`, of the claim's tasks in this report): one claim over several tasks is one family "
-                  "of tests, so a lucky task does not make it hold; the raw p is beside it. A comparison is *not "
+                  "(`p (Holm)`, of the claim's embodiments in one panel: the task and environment, as the paper draws "
+                  "them): one claim over several embodiments is one family of tests, so a lucky embodiment does "
+                  "not make it hold; the raw p is beside it. A comparison is *not "
                   "testable* where both are at the floor, where it has too few seeds for its test ever to reach "
                   "p < 0.05 after the correction (a grid still running seed by seed), or where neither method "
                   "beats the zero-action policy on the task (one-sided test against its runs, below, "
@@ -486,9 +487,9 @@ def make_report(protocol: str | Path | Any, profile: str, out: Path, calibration
         lines += ["", "## The paper's trend over demo counts", "",
                   f"Final {metric} of one method at the most demos against the fewest (profile `{profile}`, n = "
                   "seeds); `degrades`: one-sided Mann–Whitney U (the most above the fewest), `flat`: two-sided (no "
-                  "difference); the verdict from Holm's adjusted p over the trend's tasks. Not testable where the "
-                  "method beats the zero-action policy at neither count, or where too few seeds are in for the "
-                  "test ever to reach p < 0.05 after the correction.", "",
+                  "difference); the verdict from Holm's adjusted p over the trend's embodiments in one panel. Not "
+                  "testable where the method beats the zero-action policy at neither count, or where too few seeds "
+                  "are in for the test ever to reach p < 0.05 after the correction.", "",
                   *trend_markdown(table, metric)]
     if verdicts:
         pd.concat(verdicts, ignore_index=True).assign(protocol=rec.name, profile=profile).to_json(

@@ -186,49 +186,64 @@ def test_holm_adjusts_within_a_family_and_skips_tests_not_made():
     assert holm([0.6, 0.9]).max() == 1.0 and holm([]).size == 0
 
 
-def _tasks(values: dict[str, dict[str, list[float]]]) -> pd.DataFrame:
-    return pd.DataFrame([{"task": t, "method": m, "seed": i, "success": v}
-                         for t, by in values.items() for m, vs in by.items() for i, v in enumerate(vs)])
+def _tasks(values: dict[str, dict[str, list[float]]], variant: str = "standard") -> pd.DataFrame:
+    """Runs on embodiments (the keys) of one panel: x/sweep:<embodiment>:<variant>."""
+    return pd.DataFrame([{"task": f"x/sweep:{e}:{variant}", "method": m, "seed": i, "success": v}
+                         for e, by in values.items() for m, vs in by.items() for i, v in enumerate(vs)])
 
 
-def test_a_claim_over_several_tasks_is_corrected_as_one_family():
-    sep5 = {"graphirl": [0.5, 0.6, 0.7, 0.8, 0.9], "xirl": [0.0, 0.1, 0.2, 0.3, 0.4]}  # p = 1/252 each
+SEP5 = {"graphirl": [0.5, 0.6, 0.7, 0.8, 0.9], "xirl": [0.0, 0.1, 0.2, 0.3, 0.4]}  # p = 1/252
+SEP4 = {"graphirl": [0.6, 0.7, 0.8, 0.9], "xirl": [0.0, 0.1, 0.2, 0.3]}  # p = 1/70 = 0.014
+
+
+def test_a_claim_over_a_panels_embodiments_is_corrected_as_one_family():
     near = {"graphirl": [0.5, 0.6, 0.7, 0.8, 0.35], "xirl": [0.0, 0.1, 0.2, 0.3, 0.4]}  # p = 2/252 raw
-    finals = _tasks({"a": sep5, "b": sep5, "c": sep5, "d": near})
+    finals = _tasks({"a": SEP5, "b": SEP5, "c": SEP5, "d": near})
     t = check_ordering(finals, "success", [("graphirl", ">", "xirl")]).set_index("task")
     assert (t.family == 4).all()
-    assert t.loc["a", "p_holm"] == pytest.approx(4 / 252) and t.loc["a", "verdict"] == "holds"
+    assert t.loc["x/sweep:a:standard", "p_holm"] == pytest.approx(4 / 252)
+    assert t.loc["x/sweep:a:standard", "verdict"] == "holds"
     # Step-down: d's own x1 is 2/252, but no adjusted p falls below one before it in the order.
-    assert t.loc["d", "p_value"] == pytest.approx(2 / 252) and t.loc["d", "p_holm"] == pytest.approx(4 / 252)
-    # One seed out of place on each of 8 tasks: raw p = 7/252 = 0.028 holds alone, not after Holm's x8.
+    assert t.loc["x/sweep:d:standard", "p_value"] == pytest.approx(2 / 252)
+    assert t.loc["x/sweep:d:standard", "p_holm"] == pytest.approx(4 / 252)
+    # One seed out of place on each of 4 embodiments: raw p = 7/252 = 0.028 holds alone, not after Holm's x4.
     lone = {"graphirl": [0.5, 0.6, 0.7, 0.8, 0.15], "xirl": [0.0, 0.1, 0.2, 0.3, 0.4]}
-    t = check_ordering(_tasks({f"t{i}": lone for i in range(8)}), "success", [("graphirl", ">", "xirl")])
+    t = check_ordering(_tasks({e: lone for e in "abcd"}), "success", [("graphirl", ">", "xirl")])
     assert t.p_value.eq(t.p_value[0]).all() and t.p_value[0] == pytest.approx(7 / 252)
-    assert np.allclose(t.p_holm, 8 * 7 / 252) and t.verdict.eq("holds, not significant").all()
-    alone = check_ordering(_tasks({"t0": lone}), "success", [("graphirl", ">", "xirl")])
+    assert np.allclose(t.p_holm, 4 * 7 / 252) and t.verdict.eq("holds, not significant").all()
+    alone = check_ordering(_tasks({"a": lone}), "success", [("graphirl", ">", "xirl")])
     assert alone.verdict[0] == "holds" and alone.family[0] == 1  # the same row, tested on its own
-    # Holm's last step is at α itself: 7 clear tasks let the eighth through at its raw p.
-    mixed = check_ordering(_tasks({f"t{i}": sep5 for i in range(7)} | {"t7": lone}), "success",
+    # Holm's last step is at α itself: 3 clear embodiments let the fourth through at its raw p.
+    mixed = check_ordering(_tasks({"a": SEP5, "b": SEP5, "c": SEP5, "d": lone}), "success",
                            [("graphirl", ">", "xirl")]).set_index("task")
-    assert mixed.loc["t7", "p_holm"] == pytest.approx(8 / 252) and mixed.verdict.eq("holds").all()
-    # Different claims are separate families: each still has 4 tasks.
-    two = check_ordering(finals, "success", [("graphirl", ">", "xirl"), ("graphirl", "~", "xirl")])
-    assert (two.family == 4).all()
+    assert mixed.loc["x/sweep:d:standard", "p_holm"] == pytest.approx(7 / 252) and mixed.verdict.eq("holds").all()
+    # Different claims, and different panels (Standard, Diverse), are separate families of 4.
+    both = pd.concat([finals, _tasks({"a": SEP5, "b": SEP5, "c": SEP5, "d": near}, "diverse")])
+    two = check_ordering(both, "success", [("graphirl", ">", "xirl"), ("graphirl", "~", "xirl")])
+    assert len(two) == 16 and (two.family == 4).all()
+    comparable = two[two.claim == "graphirl ~ xirl"]
+    assert np.allclose(comparable.p_holm, 8 / 252) and comparable.verdict.eq("differs").all()  # 0.032, testable
     lines = ordering_markdown(two, "success")
     assert "p (Holm)" in lines[0] and any("(of 4)" in line for line in lines)
 
 
-def test_four_seeds_on_four_tasks_cannot_pass_holm_and_say_so():
-    sep4 = {"graphirl": [0.6, 0.7, 0.8, 0.9], "xirl": [0.0, 0.1, 0.2, 0.3]}  # p = 1/70 = 0.014 each
-    t = check_ordering(_tasks({k: sep4 for k in "abcd"}), "success", [("graphirl", ">", "xirl")])
+def test_the_panel_is_the_task_without_its_embodiment():
+    from irlbench.reports.ordering import panel
+
+    assert panel("xmagical/sweep-to-top:gripper:diverse") == "xmagical/sweep-to-top:diverse"
+    assert panel("xarm/reach:xarm:standard") == "xarm/reach:standard" and panel("xarm/reach") == "xarm/reach"
+
+
+def test_four_seeds_on_four_embodiments_cannot_pass_holm_and_say_so():
+    t = check_ordering(_tasks({k: SEP4 for k in "abcd"}), "success", [("graphirl", ">", "xirl")])
     assert t.verdict[0] == ("not testable: too few seeds (n = 4 / 4: its test cannot go below p = 0.014; "
-                            "Holm over 4 tasks needs p < 0.0125)")
-    assert check_ordering(_tasks({k: sep4 for k in "abc"}), "success",
+                            "Holm over 4 embodiments needs p < 0.0125)")
+    assert check_ordering(_tasks({k: SEP4 for k in "abc"}), "success",
                           [("graphirl", ">", "xirl")]).verdict.eq("holds").all()  # 3 x 1/70 = 0.043
-    # A trend on two tasks is a family of two too.
+    # A trend on two embodiments of a panel is a family of two too.
     rows = [{"task": t, "method": "xirl", "n_demos": n, "seed": i, "success": v}
-            for t in ("xarm/reach:a", "xarm/reach:b") for n, vs in ((256, [0.9, 0.8, 0.85, 0.95, 0.9]),
-                                                                    (16, [0.1, 0.2, 0.0, 0.1, 0.15]))
+            for t in ("xarm/reach:a:standard", "xarm/reach:b:standard")
+            for n, vs in ((256, [0.9, 0.8, 0.85, 0.95, 0.9]), (16, [0.1, 0.2, 0.0, 0.1, 0.15]))
             for i, v in enumerate(vs)]
     tr = check_trend(pd.DataFrame(rows), "success", [("xirl", "xarm/reach", "degrades")])
     assert (tr.family == 2).all() and tr.p_holm[0] == pytest.approx(2 / 252) and tr.verdict.eq("holds").all()
