@@ -294,7 +294,7 @@ def _ray_worker(kind: str, item: Any, cache: str, token: str = "", inputs: dict[
         if mailbox is None:
             result = _worker(kind, item, where)
         else:
-            _best_effort(lambda: mailbox.place.remote(key, *_this_node()),  # names the node if it is lost
+            _best_effort(lambda: _place(mailbox, key),  # names the node if it is lost
                          lost="could not tell the driver which node runs it, so a lost node goes unnamed for")()
             with reporting_steps(_best_effort(lambda done, total: mailbox.report.remote(key, done, total))):
                 result = _worker(kind, item, where)
@@ -317,6 +317,19 @@ def _ray_worker(kind: str, item: Any, cache: str, token: str = "", inputs: dict[
     result = work(str(local))
     made = (transfer.artefacts(local) - before) | set(transfer.outputs_of(kind, item))
     return transfer.Done(result, {f: transfer.pack(local, f) for f in sorted(made) if transfer.is_complete(local, f)})
+
+
+PLACE_TIMEOUT_S = 10.0
+"""How long a worker waits for the mailbox to record which node runs its item before it starts anyway."""
+
+
+def _place(mailbox: Any, key: Any) -> None:
+    """Tell the mailbox which node runs item ``key``, and wait (up to ``PLACE_TIMEOUT_S``) until it has it: sent
+    fire-and-forget, the message could still be in flight when the node is lost, and then the loss goes
+    unnamed."""
+    import ray
+
+    ray.get(mailbox.place.remote(key, *_this_node()), timeout=PLACE_TIMEOUT_S)
 
 
 def _this_node() -> tuple[str, str]:

@@ -441,3 +441,43 @@ def test_a_dead_workers_error_that_names_its_node_or_an_oom_kill_is_reported_wit
     bare = RuntimeError("The worker died unexpectedly")
     assert f"its node 10.0.0.9 (id {'cd' * 6}) was lost" in executor._describe_lost_worker(bare, object(), (1, 2))
     assert asked == [(1, 2)]
+
+
+class _PlacingMailbox:
+    """A mailbox whose ``place`` answers with ``ack`` (what ``ray.get`` is then asked for) and logs to ``events``."""
+
+    def __init__(self, events: list, ack: object):
+        self.place = type("Method", (), {"remote": staticmethod(lambda key, ip, node: events.append(
+            ("sent", key, ip)) or ack)})
+        self.report = type("Method", (), {"remote": staticmethod(lambda key, done, total: None)})
+
+
+def test_a_worker_starts_its_item_only_once_the_mailbox_has_its_node(monkeypatch):
+    """Sent fire-and-forget, the placement could still be in flight when the node is lost (the slow cluster test
+    saw it: the lost run went unnamed), so the worker waits for the mailbox's answer, bounded, then starts."""
+    import ray
+
+    from irlbench.protocols import runner
+
+    events: list = []
+    ack = object()
+
+    def get(ref, timeout=None):
+        assert ref is ack
+        events.append(("acked", timeout))
+        if timed_out:
+            raise ray.exceptions.GetTimeoutError("the mailbox did not answer")
+
+    monkeypatch.setattr(ray, "get", get)
+    monkeypatch.setattr(runner, "_this_node", lambda: ("10.0.0.7", "ab" * 28))
+    monkeypatch.setattr(runner, "_worker", lambda kind, item, where: events.append(("work", item)) or "made")
+    timed_out = False
+    done = runner._ray_worker("fit", "item", "/nowhere", mailbox=_PlacingMailbox(events, ack), key=(1, 0))
+    assert done.result == "made"
+    assert events == [("sent", (1, 0), "10.0.0.7"), ("acked", runner.PLACE_TIMEOUT_S), ("work", "item")]
+    # A mailbox that does not answer in time: a warning that a lost node would go unnamed, and the item runs.
+    events.clear()
+    timed_out = True
+    with pytest.warns(RuntimeWarning, match="a lost node goes unnamed"):
+        done = runner._ray_worker("fit", "item", "/nowhere", mailbox=_PlacingMailbox(events, ack), key=(1, 1))
+    assert done.result == "made" and events[-1] == ("work", "item")
