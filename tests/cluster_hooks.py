@@ -19,8 +19,14 @@ NODE = "IRLBENCH_TEST_NODE"
 """Set in the environment of the second node's processes (its name, e.g. "second")."""
 HOLD = "IRLBENCH_TEST_HOLD_RUNS"
 """When set on a node, its RL runs write ``<value>.<pid>`` and wait there until the node is stopped."""
-SLOW = "IRLBENCH_TEST_SLOW_RUNS"
-"""When set on a node, its RL runs wait that many seconds first (so that the other node gets work too)."""
+AWAIT = "IRLBENCH_TEST_AWAIT_HOLD"
+"""When set on a node, its RL runs first wait (up to AWAIT_S) until a file ``<value>.*`` exists: until the other
+node holds a run. The node's one CPU stays busy meanwhile, so Ray must place the other run on the other node
+however slowly that node starts its worker (a fixed sleep let a slow second node lose its run to the head)."""
+AWAIT_S = 240.0
+SETUP_DELAY = "IRLBENCH_TEST_SETUP_DELAY"
+"""When set on a node, its workers sleep that many seconds in their setup hook: a node slow to start workers, as
+a loaded machine's is."""
 
 
 def log(event: str, **fields) -> None:
@@ -55,15 +61,20 @@ def record_and_hold() -> None:
     """``record``, and on a node with ``$IRLBENCH_TEST_HOLD_RUNS`` every RL run announces itself and waits (for
     the test to take the node away while it holds runs)."""
     record()
-    hold, slow = os.environ.get(HOLD), float(os.environ.get(SLOW, 0))
-    if not (hold or slow):
+    time.sleep(float(os.environ.get(SETUP_DELAY, 0)))
+    hold, wait_for = os.environ.get(HOLD), os.environ.get(AWAIT)
+    if not (hold or wait_for):
         return
     from irlbench.protocols import runner
 
     run = runner.execute_run
 
     def holding(spec, cache, on_eval=None, on_steps=None):
-        time.sleep(slow)
+        if wait_for:
+            held = Path(wait_for)
+            t0 = time.monotonic()
+            while not list(held.parent.glob(f"{held.name}.*")) and time.monotonic() - t0 < AWAIT_S:
+                time.sleep(0.2)
         if not hold:
             return run(spec, cache, on_eval, on_steps)
         Path(f"{hold}.{os.getpid()}").write_text(spec.run_id)

@@ -177,8 +177,10 @@ def test_a_node_lost_for_good_names_its_runs_and_a_rerun_resumes_them(ray_tmpdir
     proto = tmp_path / "toy-cluster.toml"
     proto.write_text(on_sb3(toy_protocol("toy-cluster", ["env_reward"], seeds=2, total_steps=300, eval_every=150)))
     try:
-        c.start("head", **{cluster_hooks.SLOW: "20"})  # the other run goes to the second node
+        c.start("head", **{cluster_hooks.AWAIT: str(hold)})  # the other run goes to the second node
         c.start("second", isolated=True, **{cluster_hooks.NODE: "second", cluster_hooks.HOLD: str(hold),
+                                            # slower to start its worker than the head's run takes to finish
+                                            cluster_hooks.SETUP_DELAY: "30",
                                             "IRLBENCH_NODE_CACHE": str(c.node_cache)})
         c.wait_for(cpus=2)
         driver = subprocess.Popen([sys.executable, "-c", DRIVER, "run", str(proto), "--address", c.address,
