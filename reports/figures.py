@@ -6,7 +6,9 @@
 - :func:`reward_curve_figure`: learned reward along episodes (appendix Figures 7–12), drawn from the arrays
   a measurement record keeps (``irlbench.protocols.measure``), so no model is loaded.
 
-Bands and error bars are 95% percentile-bootstrap intervals of the mean over seeds.
+Bands and error bars are the tables' interval of the mean over seeds (``stats.interval``): the 95% percentile
+bootstrap where a point has at least ``MIN_RUNS`` seeds, and the range [min, max] where it has fewer (the
+bootstrap of so few seeds is their range, or nearly, and no 95% interval); each title says so.
 """
 
 from __future__ import annotations
@@ -21,10 +23,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from irlbench.reports.stats import bootstrap_ci  # noqa: E402
+from irlbench.reports.stats import MIN_RUNS, interval  # noqa: E402
 
 COLORS = {"env_reward": "black", "graphirl": "tab:red", "xirl": "tab:blue", "tcn": "tab:green", "lifs": "tab:purple"}
-BAND = "mean over seeds, 95% bootstrap band"
+BAND = f"mean over seeds; band: 95% bootstrap CI where n >= {MIN_RUNS} seeds, range [min, max] where n < {MIN_RUNS}"
+BARS = BAND.replace("band:", "error bars:")
 
 
 def colour_of(method: str) -> str | None:
@@ -71,7 +74,7 @@ def _plot_curves(ax, curves: pd.DataFrame, metric: str, reference: Mapping[str, 
         per_step = g.groupby("step")[metric]
         steps = np.array(sorted(g.step.unique()))
         mean = per_step.mean().loc[steps].to_numpy()
-        band = np.array([bootstrap_ci(per_step.get_group(s).to_numpy()) for s in steps])
+        band = np.array([interval(per_step.get_group(s).to_numpy()) for s in steps])
         c = colour_of(method)
         ax.plot(steps, mean, label=f"{method} (n={g.seed.nunique()})", color=c, ls=line_of(method))
         ax.fill_between(steps, band[:, 0], band[:, 1], alpha=0.2, color=c)
@@ -129,14 +132,14 @@ def demo_count_figure(finals: pd.DataFrame, folder: Path, profile: str, metric: 
             counts = np.array(sorted(g.n_demos.unique()))
             vals = [g[g.n_demos == n][metric].to_numpy() for n in counts]
             mean = np.array([v.mean() for v in vals])
-            ci = np.array([bootstrap_ci(v) for v in vals])
+            ci = np.array([interval(v) for v in vals])
             c = colour_of(method)
             ax.errorbar(counts, mean, yerr=[mean - ci[:, 0], ci[:, 1] - mean], marker="o", capsize=3, color=c,
                         ls=line_of(method), label=f"{method} (n={g.seed.nunique()})")
         ax.set(title=task, xlabel="number of demonstrations", ylabel=f"final {metric}", ylim=(-0.03, 1.03))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle(f"final {metric} vs number of demos — profile {profile}; mean over seeds, 95% bootstrap CI",
+    fig.suptitle(f"final {metric} vs number of demos — profile {profile}; {BARS}",
                  fontsize=10, y=1.03)
     return save_figure(fig, folder, stem)
 

@@ -68,6 +68,15 @@ def stratified_bootstrap_ci(groups: Sequence[Sequence[float]], statistic: Callab
     return float(np.quantile(boot, a)), float(np.quantile(boot, 1 - a))
 
 
+def interval(values: Sequence[float] | np.ndarray, seed: int = 0) -> tuple[float, float]:
+    """``summarize``'s interval of the mean: the 95% percentile bootstrap where n >= MIN_RUNS, the range [min, max]
+    below it (NaN for no values). Figures draw this one, so a band or error bar means what the tables' does."""
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        return float("nan"), float("nan")
+    return bootstrap_ci(v, np.mean, seed=seed) if v.size >= MIN_RUNS else (float(v.min()), float(v.max()))
+
+
 def interval_label(n: int) -> str:
     """What ``summarize``'s interval of ``n`` seeds is: the 95% bootstrap CI, or (n < MIN_RUNS) the range."""
     return CI_LABEL if n >= MIN_RUNS else RANGE_LABEL
@@ -89,12 +98,11 @@ def summarize(values: Sequence[float] | np.ndarray, seed: int = 0) -> dict[str, 
     n = int(v.size)
     out: dict[str, float | int | str] = {"n": n, "mean": float(v.mean()) if n else float("nan"),
                                          "interval": interval_label(n), "iqm_note": iqm_note(n)}
+    out["mean_lo"], out["mean_hi"] = interval(v, seed=seed)
     if n >= MIN_RUNS:
-        out["mean_lo"], out["mean_hi"] = bootstrap_ci(v, np.mean, seed=seed)
         out["iqm"] = iqm(v)
         out["iqm_lo"], out["iqm_hi"] = bootstrap_ci(v, iqm, seed=seed)
     else:
-        out["mean_lo"], out["mean_hi"] = (float(v.min()), float(v.max())) if n else (float("nan"), float("nan"))
         out["iqm"] = out["iqm_lo"] = out["iqm_hi"] = float("nan")
     return out
 

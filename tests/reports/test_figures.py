@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from irlbench.reports.figures import curve_figure, demo_count_figure, embodiment_grid_figure, reward_curve_figure
 
@@ -132,3 +133,30 @@ def test_legends_list_the_reference_first_then_the_methods_in_a_fixed_order(tmp_
         legends.append([t.get_text() for t in fig.axes[0].get_legend().get_texts()]), real(fig, folder, stem))[1])
     curve_figure(curves(["mujoco/state-pusher"], methods=("xirl", "lifs", "env_reward", "graphirl")), tmp_path, "s")
     assert [t.split()[0] for t in legends[-1]] == ["env_reward", "graphirl", "xirl", "lifs"]
+
+
+def test_error_bars_and_bands_are_the_tables_interval_range_below_five_seeds(tmp_path, monkeypatch):
+    # Below MIN_RUNS seeds the tables print the range [min, max], not a "95% CI"; the figures must draw the same
+    # interval and say so in the title, or a 3-seed error bar reads as a confidence interval it is not.
+    from irlbench.reports.stats import MIN_RUNS, bootstrap_ci
+
+    seen = _drawn(monkeypatch)
+    for seeds in (MIN_RUNS - 1, MIN_RUNS):  # 4 seeds: their bootstrap is strictly inside their range
+        c = curves(["xarm/reach"], methods=("xirl",), seeds=seeds, n_demos=(16, 64))
+        finals = c[c.step == 200]
+        demo_count_figure(finals, tmp_path, "small")
+        bars = seen[-1].axes[0].containers[0].lines[2][0].get_segments()  # one vertical [lo, hi] segment per count
+        for (x0, lo), (_, hi) in bars:
+            v = finals[finals.n_demos == x0].success.to_numpy()
+            want = (v.min(), v.max()) if seeds < MIN_RUNS else bootstrap_ci(v)
+            assert (lo, hi) == pytest.approx(want)
+        if seeds == MIN_RUNS:
+            assert any(hi - lo < np.ptp(finals[finals.n_demos == x0].success) - 1e-9 for (x0, lo), (_, hi) in bars)
+        title = seen[-1].texts[0].get_text()
+        assert "range [min, max] where n < 5" in title and "95% bootstrap CI where n >= 5" in title
+    c = curves(["toy/reach"], methods=("xirl",), seeds=MIN_RUNS - 1)
+    curve_figure(c, tmp_path, "small")
+    band = seen[-1].axes[0].collections[0].get_paths()[0].vertices[:, 1]
+    per_step = c.groupby("step").success
+    assert np.isclose(band.max(), per_step.max().max()) and np.isclose(band.min(), per_step.min().min())
+    assert "range [min, max] where n < 5" in seen[-1].texts[0].get_text()
